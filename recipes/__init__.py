@@ -1,0 +1,1 @@
+"""Shipped recipes (YAML); installed as ``blindkit.recipes``. See ``blindkit recipe list``."""

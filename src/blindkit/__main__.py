@@ -1,0 +1,5 @@
+"""``python -m blindkit`` is the ``blindkit`` command."""
+
+from blindkit.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,135 @@
+"""``blindkit fit | validate | test | predict``: a LightningCLI over the registry."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import lightning.pytorch as pl
+import yaml
+from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
+
+from blindkit.recipe import RecipeError, load_recipe, merge, validate_recipe
+from blindkit.registry import REGISTRY
+
+__all__ = ["BlindkitCLI", "preprocess_args"]
+
+_CONFIG_FLAGS = ("--config", "-c")
+
+
+class CLIError(SystemExit):
+    """Exit with one line on stderr (status 2)."""
+
+    def __init__(self, message: str) -> None:
+        print(f"blindkit: error: {message}", file=sys.stderr)
+        super().__init__(2)
+
+
+def _flag_value(arg: str, flags: Sequence[str]) -> tuple[str, str] | None:
+    for f in flags:
+        if arg.startswith(f + "="):
+            return f, arg[len(f) + 1 :]
+    return None
+
+
+def preprocess_args(args: Sequence[str]) -> list[str]:
+    """Resolve recipe names and registry short names before LightningCLI parses.
+
+    ``--config NAME`` may name a shipped recipe; each recipe is read with ``safe_load``, its
+    version checked, its short names resolved, its keys checked against the constructors,
+    and handed on as an inline YAML string. ``--model blind``/``--data synthetic-shapes``
+    short names on the command line are resolved too.
+
+    Raises:
+        CLIError: a one-line message naming the file and key.
+    """
+    out: list[str] = []
+    merged: dict[str, Any] = {}
+    sources: list[str] = []
+    i = 0
+    args = list(args)
+    while i < len(args):
+        arg = args[i]
+        value: str | None = None
+        fv = _flag_value(arg, _CONFIG_FLAGS)
+        if fv is not None:
+            value = fv[1]
+        elif arg in _CONFIG_FLAGS and i + 1 < len(args):
+            value = args[i + 1]
+            i += 1
+        if value is not None:
+            try:
+                cfg = load_recipe(value)
+            except RecipeError as exc:
+                raise CLIError(str(exc)) from None
+            merged = merge(merged, cfg)
+            sources.append(value)
+            out += ["--config", yaml.safe_dump(cfg, sort_keys=False)]
+        else:
+            out.append(_resolve_flag(arg, args[i - 1] if i else ""))
+        i += 1
+    if sources:
+        try:
+            validate_recipe(merged, source=" + ".join(sources))
+        except RecipeError as exc:
+            raise CLIError(str(exc)) from None
+    return out
+
+
+def _resolve_flag(arg: str, previous: str) -> str:
+    for flag in ("--model", "--data", "--model.class_path", "--data.class_path"):
+        if arg.startswith(flag + "="):
+            return f"{flag}={REGISTRY.resolve_class_path(arg[len(flag) + 1 :])}"
+    if previous in ("--model", "--data", "--model.class_path", "--data.class_path"):
+        return REGISTRY.resolve_class_path(arg)
+    return arg
+
+
+def _one_line(message: str) -> str:
+    """The most specific line of a jsonargparse error."""
+    lines = [ln.strip(" -") for ln in str(message).splitlines() if ln.strip()]
+    for pattern in (
+        "is not accepted",
+        "is not expected",
+        "Does not validate",
+        "Import path",
+        "does not exist",
+        "expected",
+        "Expected",
+    ):
+        for ln in lines:
+            if pattern in ln and "NoneType" not in ln:
+                key = lines[0].split('"')[1] if lines and lines[0].count('"') >= 2 else None
+                return f"{ln} (at {key})" if key and key not in ln else ln
+    return lines[0] if lines else "invalid arguments"
+
+
+class _Parser(LightningArgumentParser):
+    def error(self, message: str, ex: Exception | None = None) -> Any:
+        raise CLIError(_one_line(message))
+
+
+class BlindkitCLI(LightningCLI):
+    """LightningCLI over any LightningModule and LightningDataModule, named by short name.
+
+    The model may be ``blind``, ``vqvae`` or a downstream task; the data any datamodule; each
+    named by registry short name or import path.
+
+    Misspelt keys and unknown components are one-line errors naming the key.
+    """
+
+    def __init__(self, args: Sequence[str] | None = None, **kwargs: Any) -> None:
+        argv = list(sys.argv[1:] if args is None else args)
+        kwargs.setdefault("save_config_kwargs", {"overwrite": True})
+        kwargs.setdefault("parser_class", _Parser)
+        kwargs.setdefault("parser_kwargs", {"parser_mode": "yaml"})
+        super().__init__(
+            pl.LightningModule,
+            pl.LightningDataModule,
+            subclass_mode_model=True,
+            subclass_mode_data=True,
+            auto_configure_optimizers=False,
+            args=preprocess_args(argv),
+            **kwargs,
+        )

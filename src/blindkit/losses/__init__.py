@@ -1,0 +1,25 @@
+"""The training objective of §III-A, one function per equation of the paper."""
+
+from blindkit.losses.blindness import (
+    BlindLossTerms,
+    masked_mse,
+    masked_reconstruction_loss,
+    quantization_loss,
+    siamese_latent_loss,
+    siamese_loss,
+    siamese_reconstruction_loss,
+    total_loss,
+    vq_loss,
+)
+
+__all__ = [
+    "BlindLossTerms",
+    "masked_mse",
+    "masked_reconstruction_loss",
+    "quantization_loss",
+    "siamese_latent_loss",
+    "siamese_loss",
+    "siamese_reconstruction_loss",
+    "total_loss",
+    "vq_loss",
+]

@@ -1,0 +1,119 @@
+"""Loss terms of the neural-blindness objective (§III-A, eqs. 1-8).
+
+Reconstruction terms are mean squared errors **normalised by the area that counts**: the
+sum of squared errors over the weighted pixels divided by the total weight times the
+channels. A term's scale then does not drift with object size, so ``gamma_o`` and ``omega``
+mean the same for a small fork as for a large bus. An all-zero weight gives a zero loss (no
+pixel counts), not a NaN.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from blindkit.models.vqvae2 import VQVAE2Encoding
+
+__all__ = [
+    "BlindLossTerms",
+    "masked_mse",
+    "masked_reconstruction_loss",
+    "quantization_loss",
+    "siamese_latent_loss",
+    "siamese_loss",
+    "siamese_reconstruction_loss",
+    "total_loss",
+    "vq_loss",
+]
+
+
+def masked_mse(target: Tensor, pred: Tensor, weight: Tensor) -> Tensor:
+    """``sum(w * (target - pred)^2) / (sum(w) * C)``; zero when ``w`` is all zero.
+
+    Args:
+        target: ``(B, C, H, W)``.
+        pred: ``(B, C, H, W)``.
+        weight: ``(B, 1, H, W)`` per-pixel weight in ``[0, 1]``.
+    """
+    sq = (target.float() - pred.float()).pow(2) * weight.float()
+    area = weight.float().sum() * target.shape[1]
+    return sq.sum() / area.clamp_min(1e-8)
+
+
+def quantization_loss(encoding: VQVAE2Encoding) -> Tensor:
+    """L_q, eq. (1), with the EMA codebook: the commitment ``beta ||sg[e] - E(x)||^2``.
+
+    The codebook term of eq. (1) is replaced by the EMA update in
+    :class:`~blindkit.models.VectorQuantizerEMA`, as in van den Oord et al.; what remains
+    to back-propagate is the commitment term, summed over the top and bottom levels.
+    """
+    return encoding.commitment
+
+
+def masked_reconstruction_loss(x: Tensor, recon: Tensor, mask: Tensor) -> Tensor:
+    """L_r(x_c', e_c'), eq. (3): ``||(x_c' - D(e_c')) ⊙ (1 - M)||_2``, area-normalised.
+
+    No reward for reconstructing the class: pixels inside M send no gradient. With an
+    empty mask this is the plain reconstruction loss of eq. (2).
+    """
+    return masked_mse(x, recon, 1.0 - mask)
+
+
+def vq_loss(l_r: Tensor, l_q: Tensor, gamma_q: float) -> Tensor:
+    """L_VQ, eq. (4): ``L_r + gamma_q * L_q``."""
+    return l_r + gamma_q * l_q
+
+
+def siamese_latent_loss(e_overlay: Tensor, e_clean: Tensor) -> Tensor:
+    """L_l, eq. (5): ``||e_c' - e_c||_1``, the mean absolute difference of the latents."""
+    return (e_overlay.float() - e_clean.float()).abs().mean()
+
+
+def siamese_reconstruction_loss(x_clean: Tensor, recon_overlay: Tensor, mask: Tensor) -> Tensor:
+    """L_o, eq. (6): ``||(x_c - D(e_c')) ⊙ M||_2``, normalised by the mask's area.
+
+    The decoded overlaid image must look like the clean one inside M: the class is not
+    reconstructed. Pixels outside M send no gradient.
+    """
+    return masked_mse(x_clean, recon_overlay, mask)
+
+
+def siamese_loss(l_l: Tensor, l_o: Tensor, gamma_o: float) -> Tensor:
+    """L_S, eq. (7): ``L_l + gamma_o * L_o``."""
+    return l_l + gamma_o * l_o
+
+
+def total_loss(l_vq: Tensor, l_s: Tensor, omega: float) -> Tensor:
+    """L, eq. (8): ``L_VQ + omega * L_S``."""
+    return l_vq + omega * l_s
+
+
+class BlindLossTerms(NamedTuple):
+    """Every term of the objective for one step, for logging and the non-finite guard."""
+
+    total: Tensor
+    vq: Tensor
+    recon: Tensor
+    quant: Tensor
+    siamese: Tensor
+    latent: Tensor
+    overlay_recon: Tensor
+
+    def as_dict(self) -> dict[str, Tensor]:
+        """``{"loss": total, "loss_vq": ..., ...}`` with log-friendly names."""
+        return {
+            "loss": self.total,
+            "loss_vq": self.vq,
+            "loss_r": self.recon,
+            "loss_q": self.quant,
+            "loss_s": self.siamese,
+            "loss_l": self.latent,
+            "loss_o": self.overlay_recon,
+        }
+
+
+def zero_like(t: Tensor) -> Tensor:
+    """A scalar zero on ``t``'s device, attached to nothing."""
+    return torch.zeros((), device=t.device)

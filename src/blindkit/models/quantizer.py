@@ -1,0 +1,214 @@
+"""Vector quantiser with an exponential-moving-average codebook (VQ-VAE, van den Oord 2017).
+
+The EMA update replaces the codebook term of eq. (1) of the paper; the commitment term
+``beta * ||sg[e] - E(x)||^2`` remains a loss. The search and the statistics are lean: one
+``addmm`` for the distances, ``argmin``, ``bincount`` and ``index_add_`` for the EMA sums, no
+dense ``N x K`` one-hot.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+__all__ = ["QuantizerOutput", "VectorQuantizerEMA"]
+
+
+class QuantizerOutput(NamedTuple):
+    """What :class:`VectorQuantizerEMA` returns.
+
+    Attributes:
+        quantized: ``(B, D, H, W)`` codebook vectors with the straight-through gradient.
+        indices: ``(B, H, W)`` code indices.
+        commitment: scalar ``beta * ||sg[e] - z||^2`` (the second term of eq. 1).
+        perplexity: scalar, ``exp`` of the entropy of code use in this batch.
+        usage: scalar fraction of codes used at least once in this batch.
+        dead_codes: scalar number of codes whose EMA cluster size is below the threshold.
+    """
+
+    quantized: Tensor
+    indices: Tensor
+    commitment: Tensor
+    perplexity: Tensor
+    usage: Tensor
+    dead_codes: Tensor
+
+
+def _world_size() -> int:
+    return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
+
+
+class VectorQuantizerEMA(nn.Module):
+    """Nearest-code quantiser whose codebook follows an EMA of the encoder outputs.
+
+    Args:
+        num_codes: codebook size K.
+        dim: code dimension D (the channel count of the input).
+        decay: EMA decay of cluster sizes and sums.
+        eps: Laplace smoothing of cluster sizes.
+        beta: commitment weight of eq. (1).
+        init: ``"kmeans"`` (a few Lloyd steps on the first training batch), ``"sample"``
+            (random encoder outputs of the first batch) or ``"random"`` (no data-dependent
+            initialisation).
+        kmeans_iters: Lloyd iterations of the k-means initialisation.
+        dead_code_threshold: a code whose EMA cluster size falls below this is dead; dead
+            codes are restarted from current encoder outputs when ``restart_dead`` is true.
+        restart_dead: restart dead codes during EMA updates.
+
+    The codebook is held in fp32 and the search runs in fp32 with autocast disabled, so
+    ``bf16-mixed`` training does not corrupt the statistics. Under DDP the per-batch counts
+    and sums are all-reduced, and initialisation and restarts are broadcast from rank 0, so
+    every rank holds the same codebook.
+    """
+
+    embedding: Tensor
+    cluster_size: Tensor
+    embed_sum: Tensor
+    initialized: Tensor
+
+    def __init__(
+        self,
+        num_codes: int = 512,
+        dim: int = 64,
+        decay: float = 0.99,
+        eps: float = 1e-5,
+        beta: float = 0.25,
+        init: Literal["kmeans", "sample", "random"] = "kmeans",
+        kmeans_iters: int = 10,
+        dead_code_threshold: float = 1e-3,
+        restart_dead: bool = True,
+    ) -> None:
+        super().__init__()
+        if num_codes < 1 or dim < 1:
+            raise ValueError(f"num_codes and dim must be positive, got {num_codes}, {dim}")
+        if not 0.0 < decay < 1.0:
+            raise ValueError(f"decay must be in (0, 1), got {decay}")
+        self.num_codes, self.dim = num_codes, dim
+        self.decay, self.eps, self.beta = decay, eps, beta
+        self.init, self.kmeans_iters = init, kmeans_iters
+        self.dead_code_threshold, self.restart_dead = dead_code_threshold, restart_dead
+        embed = torch.randn(num_codes, dim) / dim**0.5
+        self.register_buffer("embedding", embed)
+        # Non-zero initial cluster sizes: with zeros, an unused code's embedding becomes
+        # embed_sum / eps after one update and explodes.
+        self.register_buffer("cluster_size", torch.ones(num_codes))
+        self.register_buffer("embed_sum", embed.clone())
+        self.register_buffer("initialized", torch.tensor(init == "random"))
+
+    def extra_repr(self) -> str:
+        return f"num_codes={self.num_codes}, dim={self.dim}, decay={self.decay}, init={self.init}"
+
+    def forward(
+        self, z: Tensor, update: bool | None = None, update_mask: Tensor | None = None
+    ) -> QuantizerOutput:
+        """Quantise ``z`` and, in training, update the codebook.
+
+        Args:
+            z: ``(B, D, H, W)`` encoder output.
+            update: update the EMA codebook; ``None`` means "when training".
+            update_mask: optional ``(B,)`` boolean; only these samples feed the EMA update and
+                the dead-code restarts (e.g. the clean arm of a Siamese batch).
+
+        Returns:
+            A :class:`QuantizerOutput`.
+        """
+        if z.ndim != 4 or z.shape[1] != self.dim:
+            raise ValueError(f"expected (B, {self.dim}, H, W), got {tuple(z.shape)}")
+        do_update = self.training if update is None else update
+        with torch.autocast(device_type=z.device.type, enabled=False):
+            zf = z.float()
+            b, d, h, w = zf.shape
+            flat = zf.permute(0, 2, 3, 1).reshape(-1, d)
+            sel = flat
+            if update_mask is not None:
+                row_mask = update_mask.to(torch.bool).repeat_interleave(h * w)
+                sel = flat[row_mask]
+            if do_update and not bool(self.initialized):
+                self._data_init(sel.detach())
+            indices = self.nearest(flat)
+            quant = F.embedding(indices, self.embedding)
+            counts = torch.bincount(indices, minlength=self.num_codes).float()
+            if do_update:
+                sel_idx = indices if update_mask is None else indices[row_mask]
+                self._ema_update(sel.detach(), sel_idx)
+            commitment = self.beta * F.mse_loss(flat, quant.detach())
+            quant_st = flat + (quant - flat).detach()
+            probs = counts / counts.sum().clamp_min(1.0)
+            perplexity = torch.exp(-(probs * torch.log(probs + 1e-10)).sum())
+            usage = (counts > 0).float().mean()
+            dead = (self.cluster_size < self.dead_code_threshold).sum()
+        quantized = quant_st.view(b, h, w, d).permute(0, 3, 1, 2)
+        return QuantizerOutput(
+            quantized, indices.view(b, h, w), commitment, perplexity, usage, dead
+        )
+
+    @torch.no_grad()
+    def nearest(self, flat: Tensor) -> Tensor:
+        """Index of the nearest code for each row of ``flat`` (``(N, D)``)."""
+        e = self.embedding
+        # ||z||^2 is constant per row and does not change the argmin.
+        dist_ = torch.addmm((e * e).sum(1), flat, e.t(), beta=1.0, alpha=-2.0)
+        return dist_.argmin(1)
+
+    def lookup(self, indices: Tensor) -> Tensor:
+        """Codebook vectors for ``(B, H, W)`` indices, as ``(B, D, H, W)``."""
+        return F.embedding(indices, self.embedding).permute(0, 3, 1, 2).contiguous()
+
+    @torch.no_grad()
+    def _ema_update(self, flat: Tensor, indices: Tensor) -> None:
+        counts = torch.bincount(indices, minlength=self.num_codes).to(flat.dtype)
+        sums = torch.zeros_like(self.embed_sum).index_add_(0, indices, flat)
+        if _world_size() > 1:
+            dist.all_reduce(counts)
+            dist.all_reduce(sums)
+        self.cluster_size.mul_(self.decay).add_(counts, alpha=1 - self.decay)
+        self.embed_sum.mul_(self.decay).add_(sums, alpha=1 - self.decay)
+        n = self.cluster_size.sum()
+        smoothed = (self.cluster_size + self.eps) / (n + self.num_codes * self.eps) * n
+        self.embedding.copy_(self.embed_sum / smoothed.unsqueeze(1))
+        if self.restart_dead:
+            self._restart_dead(flat)
+
+    @torch.no_grad()
+    def _restart_dead(self, flat: Tensor) -> None:
+        dead = self.cluster_size < self.dead_code_threshold
+        if _world_size() > 1:
+            dist.broadcast(dead, 0)
+        n_dead = int(dead.sum())
+        if n_dead == 0 or flat.shape[0] == 0:
+            return
+        pick = torch.randint(0, flat.shape[0], (n_dead,), device=flat.device)
+        fresh = flat[pick]
+        if _world_size() > 1:
+            dist.broadcast(fresh, 0)
+        self.embedding[dead] = fresh
+        self.cluster_size[dead] = 1.0
+        self.embed_sum[dead] = fresh
+
+    @torch.no_grad()
+    def _data_init(self, flat: Tensor) -> None:
+        if flat.shape[0] == 0:
+            return
+        if self.init == "sample" or self.init == "kmeans":
+            pick = torch.randint(0, flat.shape[0], (self.num_codes,), device=flat.device)
+            embed = flat[pick].clone()
+            if self.init == "kmeans":
+                sample = flat[torch.randperm(flat.shape[0], device=flat.device)[:20_000]]
+                for _ in range(self.kmeans_iters):
+                    idx = torch.addmm((embed * embed).sum(1), sample, embed.t(), alpha=-2.0).argmin(
+                        1
+                    )
+                    cnt = torch.bincount(idx, minlength=self.num_codes).to(flat.dtype)
+                    sums = torch.zeros_like(embed).index_add_(0, idx, sample)
+                    used = cnt > 0
+                    embed[used] = sums[used] / cnt[used].unsqueeze(1)
+            if _world_size() > 1:
+                dist.broadcast(embed, 0)
+            self.embedding.copy_(embed)
+            self.embed_sum.copy_(embed)
+            self.cluster_size.fill_(1.0)
+        self.initialized.fill_(True)

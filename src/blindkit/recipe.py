@@ -1,0 +1,249 @@
+"""Recipes: YAML files for the ``blindkit`` CLI, with a version key and short names.
+
+A recipe is a LightningCLI config (``trainer``, ``model``, ``data``, ...) plus a
+``blindkit_recipe: 1`` version key. ``class_path`` may be a registry short name
+(``class_path: blind``) or a full import path. Recipes shipped with the package are
+addressable by name (``--config quickstart``); see :func:`list_recipes`.
+
+YAML is read only with ``yaml.safe_load``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import inspect
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from blindkit.registry import REGISTRY
+
+__all__ = [
+    "RECIPE_VERSION",
+    "RecipeError",
+    "find_recipe",
+    "list_recipes",
+    "load_recipe",
+    "resolve_short_names",
+    "validate_recipe",
+]
+
+RECIPE_VERSION = 1
+VERSION_KEY = "blindkit_recipe"
+TOP_LEVEL_KEYS = (
+    "seed_everything",
+    "trainer",
+    "model",
+    "data",
+    "ckpt_path",
+    "optimizer",
+    "lr_scheduler",
+    "return_predictions",
+)
+
+
+class RecipeError(ValueError):
+    """A recipe is malformed; the message is one line naming the file and the key."""
+
+
+def _recipe_root() -> Any:
+    return resources.files("blindkit.recipes")
+
+
+def list_recipes() -> list[str]:
+    """Names of the recipes shipped inside the package (``experiments/coco_person_blind``...)."""
+    root = _recipe_root()
+    out: list[str] = []
+
+    def walk(node: Any, prefix: str) -> None:
+        for child in node.iterdir():
+            if child.is_dir() and not child.name.startswith("_"):
+                walk(child, f"{prefix}{child.name}/")
+            elif child.name.endswith(".yaml"):
+                out.append(prefix + child.name[: -len(".yaml")])
+
+    walk(root, "")
+    return sorted(out)
+
+
+def find_recipe(name_or_path: str | Path) -> Path:
+    """A file path, or the shipped recipe of that name (with or without ``.yaml``).
+
+    Raises:
+        RecipeError: neither a file nor a shipped recipe; lists close names.
+    """
+    p = Path(name_or_path).expanduser()
+    if p.is_file():
+        return p
+    name = str(name_or_path).removesuffix(".yaml")
+    candidate = _recipe_root().joinpath(*f"{name}.yaml".split("/"))
+    if candidate.is_file():
+        return Path(str(candidate))
+    names = list_recipes()
+    by_base = [n for n in names if n.rsplit("/", 1)[-1] == name]
+    if len(by_base) == 1:
+        return find_recipe(by_base[0])
+    close = difflib.get_close_matches(name, names, n=3) or [n for n in names if name in n][:3]
+    hint = f"; did you mean {', '.join(close)}?" if close else f"; shipped: {', '.join(names)}"
+    raise RecipeError(f"no recipe file or shipped recipe named {name_or_path!r}{hint}")
+
+
+def load_recipe(name_or_path: str | Path) -> dict[str, Any]:
+    """Read a recipe with ``yaml.safe_load``, check its version, resolve short names.
+
+    Returns:
+        The config dict without the version key.
+    """
+    path = find_recipe(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise RecipeError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise RecipeError(f"{path}: a recipe must be a mapping, got {type(data).__name__}")
+    version = data.pop(VERSION_KEY, RECIPE_VERSION)
+    if version != RECIPE_VERSION:
+        raise RecipeError(
+            f"{path}: {VERSION_KEY}: {version!r} is not supported; this blindkit reads version "
+            f"{RECIPE_VERSION}"
+        )
+    return resolve_short_names(data)
+
+
+def resolve_short_names(node: Any) -> Any:
+    """Replace every ``class_path: <registry name>`` by the component's import path."""
+    if isinstance(node, dict):
+        out = {}
+        for k, v in node.items():
+            if k == "class_path" and isinstance(v, str):
+                out[k] = REGISTRY.resolve_class_path(v)
+            else:
+                out[k] = resolve_short_names(v)
+        return out
+    if isinstance(node, list):
+        return [resolve_short_names(v) for v in node]
+    return node
+
+
+def _import(path: str) -> Any:
+    module, _, name = path.rpartition(".")
+    if not module:
+        raise ImportError(path)
+    obj: Any = importlib.import_module(module)
+    return getattr(obj, name)
+
+
+def _resolve_class(class_path: str, where: str, source: str) -> Any:
+    path = REGISTRY.resolve_class_path(class_path)
+    try:
+        return _import(path)
+    except (ImportError, AttributeError):
+        pass
+    # LightningCLI also accepts a bare class name of an imported subclass.
+    for entry in REGISTRY.list():
+        if entry.obj.__name__ == class_path:
+            return entry.obj
+    names = sorted({e.name for e in REGISTRY.list()} | {e.obj.__name__ for e in REGISTRY.list()})
+    close = difflib.get_close_matches(class_path, names, n=3)
+    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    raise RecipeError(f"{source}: {where}.class_path: cannot import {class_path!r}{hint}")
+
+
+def _check_keys(keys: list[str], valid: list[str], where: str, source: str, owner: str) -> None:
+    for key in keys:
+        if key not in valid:
+            close = difflib.get_close_matches(key, valid, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise RecipeError(
+                f"{source}: unknown key '{where}.{key}' for {owner}{hint}; valid keys: "
+                f"{', '.join(valid)}"
+            )
+
+
+def _params(cls: Any) -> tuple[list[str], bool]:
+    sig = inspect.signature(cls)
+    names = [
+        p.name for p in sig.parameters.values() if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+    ]
+    has_kwargs = any(p.kind == p.VAR_KEYWORD for p in sig.parameters.values())
+    return names, has_kwargs
+
+
+def _validate_class_node(node: Mapping[str, Any], where: str, source: str) -> None:
+    extra = [k for k in node if k not in ("class_path", "init_args", "dict_kwargs")]
+    if extra:
+        _check_keys(extra, ["class_path", "init_args", "dict_kwargs"], where, source, "a component")
+    cls = _resolve_class(str(node["class_path"]), where, source)
+    init_args = node.get("init_args") or {}
+    if not isinstance(init_args, dict):
+        raise RecipeError(f"{source}: {where}.init_args must be a mapping")
+    names, has_kwargs = _params(cls)
+    if not has_kwargs:
+        _check_keys(
+            list(init_args),
+            names,
+            f"{where}.init_args",
+            source,
+            f"{cls.__module__}.{cls.__qualname__}",
+        )
+    for k, v in init_args.items():
+        _validate_value(v, f"{where}.init_args.{k}", source)
+
+
+def _validate_value(v: Any, where: str, source: str) -> None:
+    if isinstance(v, dict) and "class_path" in v:
+        _validate_class_node(v, where, source)
+    elif isinstance(v, list):
+        for i, item in enumerate(v):
+            _validate_value(item, f"{where}[{i}]", source)
+
+
+def validate_recipe(config: Mapping[str, Any], source: str = "recipe") -> None:
+    """Check keys and class paths of a (merged) recipe against the constructors' signatures.
+
+    This is the fast first pass behind the CLI's one-line errors; LightningCLI then checks
+    the types.
+
+    Raises:
+        RecipeError: one line naming the source, the dotted key and the valid keys.
+    """
+    import lightning.pytorch as pl
+
+    _check_keys(list(config), [*TOP_LEVEL_KEYS], "", source, "a recipe")
+    trainer = config.get("trainer") or {}
+    if isinstance(trainer, dict):
+        names, _ = _params(pl.Trainer)
+        _check_keys(list(trainer), names, "trainer", source, "lightning.pytorch.Trainer")
+        for k, v in trainer.items():
+            _validate_value(v, f"trainer.{k}", source)
+    for key in ("model", "data", "optimizer", "lr_scheduler"):
+        node = config.get(key)
+        if isinstance(node, dict) and "class_path" in node:
+            _validate_class_node(node, key, source)
+        elif isinstance(node, dict) and key in ("model", "data"):
+            raise RecipeError(
+                f"{source}: '{key}' needs a class_path (a registry short name or an import path)"
+            )
+
+
+def merge(a: dict[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep-merge ``b`` into a copy of ``a`` (later ``--config`` files win, as in LightningCLI).
+
+    Changing ``class_path`` of a node drops the earlier ``init_args`` of that node.
+    """
+    out = dict(a)
+    for k, v in b.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            if "class_path" in v and v.get("class_path") != out[k].get("class_path"):
+                out[k] = dict(v)
+            else:
+                out[k] = merge(out[k], v)
+        else:
+            out[k] = v
+    return out

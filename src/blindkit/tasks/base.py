@@ -1,0 +1,181 @@
+"""What every VQ-VAE task shares.
+
+The network, the injected optimiser, codebook logging, the non-finite guard, gradient
+clipping and checkpoint metadata.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
+from torch import Tensor
+
+from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
+
+__all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "save_image_grid"]
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A loss term became NaN or infinite; the message names the step and the term."""
+
+
+def default_optimizer(params: Any) -> torch.optim.Optimizer:
+    """Adam with lr 3e-4, the optimiser of the paper's VQ-VAE training."""
+    return torch.optim.Adam(params, lr=3e-4)
+
+
+class VQTaskBase(pl.LightningModule):
+    """Base of :class:`VQVAETask` and :class:`BlindTask`.
+
+    Args:
+        net: the :class:`VQVAE2` to train; ``None`` builds one with default sizes.
+        gamma_q: weight of L_q in L_VQ (eq. 4).
+        optimizer: a callable from parameters to an optimiser (Adam 3e-4 by default).
+        scheduler: optional callable from an optimiser to an LR scheduler.
+        gradient_clip_norm: clip the gradient norm at this value unless the Trainer sets its
+            own ``gradient_clip_val``; ``None`` disables. Clipping at 1.0 kept the Siamese
+            objective stable where unclipped runs diverged (see the README).
+        grid_size: images per row of the validation grid (0 disables it).
+    """
+
+    def __init__(
+        self,
+        net: VQVAE2 | None = None,
+        gamma_q: float = 1.0,
+        optimizer: OptimizerCallable = default_optimizer,
+        scheduler: LRSchedulerCallable | None = None,
+        gradient_clip_norm: float | None = 1.0,
+        grid_size: int = 8,
+    ) -> None:
+        super().__init__()
+        self.net = net if net is not None else VQVAE2()
+        self.gamma_q = gamma_q
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.gradient_clip_norm = gradient_clip_norm
+        self.grid_size = grid_size
+        self.save_hyperparameters(ignore=["net", "optimizer", "scheduler"])
+        self.hparams["net_config"] = self.net.config
+
+    # ----------------------------------------------------------------- optimisation
+    def configure_optimizers(self) -> Any:
+        opt = self.optimizer_factory(self.parameters())
+        if self.scheduler_factory is None:
+            return opt
+        return {"optimizer": opt, "lr_scheduler": self.scheduler_factory(opt)}
+
+    def configure_gradient_clipping(
+        self,
+        optimizer: torch.optim.Optimizer,
+        gradient_clip_val: float | int | None = None,
+        gradient_clip_algorithm: str | None = None,
+    ) -> None:
+        if gradient_clip_val is None and self.gradient_clip_norm is not None:
+            gradient_clip_val, gradient_clip_algorithm = self.gradient_clip_norm, "norm"
+        self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
+
+    # ----------------------------------------------------------------- guards, logging
+    def check_finite(self, terms: dict[str, Tensor]) -> None:
+        """Raise :class:`NonFiniteLossError` naming the step and the first bad term."""
+        total = terms["loss"]
+        if bool(torch.isfinite(total.detach())):
+            return
+        bad = [k for k, v in terms.items() if k != "loss" and not bool(torch.isfinite(v))]
+        name = bad[0] if bad else "loss"
+        raise NonFiniteLossError(
+            f"non-finite loss at step {self.global_step} (epoch {self.current_epoch}): term "
+            f"{name!r} = {float(terms[name])}; lower the learning rate, enable "
+            "gradient_clip_norm, or try precision 32-true"
+        )
+
+    def log_codebooks(self, enc: VQVAE2Encoding, stage: str) -> None:
+        """Log per-level perplexity, usage and dead codes."""
+        for level, out in (("top", enc.top), ("bottom", enc.bottom)):
+            self.log(
+                f"{stage}/perplexity_{level}",
+                out.perplexity,
+                on_step=stage == "train",
+                on_epoch=stage != "train",
+                sync_dist=stage != "train",
+            )
+            self.log(
+                f"{stage}/usage_{level}",
+                out.usage,
+                on_step=stage == "train",
+                on_epoch=stage != "train",
+                sync_dist=stage != "train",
+            )
+            self.log(
+                f"{stage}/dead_codes_{level}",
+                out.dead_codes.float(),
+                on_step=stage == "train",
+                on_epoch=stage != "train",
+                sync_dist=stage != "train",
+            )
+
+    def log_terms(self, terms: dict[str, Tensor], stage: str, batch_size: int) -> None:
+        """Log every loss term under ``stage/``."""
+        self.log_dict(
+            {f"{stage}/{k}": v.detach() for k, v in terms.items()},
+            prog_bar=False,
+            on_step=stage == "train",
+            on_epoch=stage != "train",
+            batch_size=batch_size,
+            sync_dist=stage != "train",
+        )
+        self.log(
+            f"{stage}_loss",
+            terms["loss"].detach(),
+            prog_bar=True,
+            batch_size=batch_size,
+            on_step=stage == "train",
+            on_epoch=stage != "train",
+            sync_dist=stage != "train",
+        )
+
+    def log_grid(self, name: str, rows: list[Tensor]) -> None:
+        """Log an image grid (one row per tensor) through the logger, or save a PNG."""
+        if self.grid_size <= 0 or self.trainer.sanity_checking or not self.trainer.is_global_zero:
+            return
+        n = min(self.grid_size, rows[0].shape[0])
+        grid = make_grid(torch.cat([r[:n].detach().float().clamp(0, 1).cpu() for r in rows]), n)
+        logger = self.logger
+        exp = getattr(logger, "experiment", None)
+        if exp is not None and hasattr(exp, "add_image"):
+            exp.add_image(name, grid, self.global_step)
+        elif logger is not None and hasattr(logger, "log_image"):
+            logger.log_image(key=name, images=[grid])
+        elif logger is not None and logger.log_dir is not None:
+            save_image_grid(
+                grid, Path(logger.log_dir) / "images" / f"{name}_{self.global_step:07d}.png"
+            )
+
+
+def make_grid(images: Tensor, nrow: int, pad: int = 2) -> Tensor:
+    """Tile ``(N, C, H, W)`` images into a ``(3, H', W')`` grid with ``nrow`` per row."""
+    n, c, h, w = images.shape
+    if c == 1:
+        images = images.expand(n, 3, h, w)
+    ncol = (n + nrow - 1) // nrow
+    grid = torch.ones(3, ncol * (h + pad) + pad, nrow * (w + pad) + pad)
+    for i in range(n):
+        r, q = divmod(i, nrow)
+        y, x = pad + r * (h + pad), pad + q * (w + pad)
+        grid[:, y : y + h, x : x + w] = images[i, :3]
+    return grid
+
+
+def save_image_grid(grid: Tensor, path: str | Path) -> Path:
+    """Write a ``(3, H, W)`` float grid in ``[0, 1]`` to ``path`` as PNG."""
+    import cv2
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arr = (grid.clamp(0, 1).permute(1, 2, 0).numpy() * 255).round().astype("uint8")
+    if not cv2.imwrite(str(path), cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write image grid to {path}")
+    return path
