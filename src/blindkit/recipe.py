@@ -87,7 +87,10 @@ def find_recipe(name_or_path: str | Path) -> Path:
     by_base = [n for n in names if n.rsplit("/", 1)[-1] == name]
     if len(by_base) == 1:
         return find_recipe(by_base[0])
-    close = difflib.get_close_matches(name, names, n=3) or [n for n in names if name in n][:3]
+    bases = {n.rsplit("/", 1)[-1]: n for n in names}
+    close = difflib.get_close_matches(name, names, n=3) or [
+        bases[b] for b in difflib.get_close_matches(name, list(bases), n=3)
+    ]
     hint = f"; did you mean {', '.join(close)}?" if close else f"; shipped: {', '.join(names)}"
     raise RecipeError(f"no recipe file or shipped recipe named {name_or_path!r}{hint}")
 

@@ -153,7 +153,7 @@ class Registry:
             valid = ", ".join(sorted(n for k, n in self._entries if k == kind)) or "(none)"
             raise RegistryError(f"unknown {kind} {name!r}; registered {kind}s: {valid}") from None
 
-    def list(self, kind: str | None = None, filter: str | None = None) -> builtins.list[Entry]:  # noqa: A002
+    def list(self, kind: str | None = None, filter: str | None = None) -> builtins.list[Entry]:
         """Registered entries, sorted by kind then name.
 
         Args:

@@ -8,7 +8,7 @@ dense ``N x K`` one-hot.
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import torch
 import torch.distributed as dist
@@ -55,8 +55,11 @@ class VectorQuantizerEMA(nn.Module):
             (random encoder outputs of the first batch) or ``"random"`` (no data-dependent
             initialisation).
         kmeans_iters: Lloyd iterations of the k-means initialisation.
-        dead_code_threshold: a code whose EMA cluster size falls below this is dead; dead
-            codes are restarted from current encoder outputs when ``restart_dead`` is true.
+        dead_code_threshold: a code whose EMA cluster size (an EMA of how many vectors pick
+            it per batch) falls below this is dead; dead codes are restarted from current
+            encoder outputs when ``restart_dead`` is true. The default 1.0 ("picked less than
+            once per batch") kept a tiny top codebook from collapsing to one code in tests,
+            where 1e-3 let it collapse for hundreds of steps.
         restart_dead: restart dead codes during EMA updates.
 
     The codebook is held in fp32 and the search runs in fp32 with autocast disabled, so
@@ -79,7 +82,7 @@ class VectorQuantizerEMA(nn.Module):
         beta: float = 0.25,
         init: Literal["kmeans", "sample", "random"] = "kmeans",
         kmeans_iters: int = 10,
-        dead_code_threshold: float = 1e-3,
+        dead_code_threshold: float = 1.0,
         restart_dead: bool = True,
     ) -> None:
         super().__init__()
@@ -98,6 +101,7 @@ class VectorQuantizerEMA(nn.Module):
         self.register_buffer("cluster_size", torch.ones(num_codes))
         self.register_buffer("embed_sum", embed.clone())
         self.register_buffer("initialized", torch.tensor(init == "random"))
+        self._init_cache: bool | None = None
 
     def extra_repr(self) -> str:
         return f"num_codes={self.num_codes}, dim={self.dim}, decay={self.decay}, init={self.init}"
@@ -123,18 +127,18 @@ class VectorQuantizerEMA(nn.Module):
             zf = z.float()
             b, d, h, w = zf.shape
             flat = zf.permute(0, 2, 3, 1).reshape(-1, d)
-            sel = flat
+            # Per-row 0/1 weights rather than boolean indexing: no host sync on the hot path.
+            weight = None
             if update_mask is not None:
-                row_mask = update_mask.to(torch.bool).repeat_interleave(h * w)
-                sel = flat[row_mask]
-            if do_update and not bool(self.initialized):
+                weight = update_mask.to(flat.dtype).repeat_interleave(h * w)
+            if do_update and not self._is_initialized():
+                sel = flat if weight is None else flat[weight > 0]
                 self._data_init(sel.detach())
             indices = self.nearest(flat)
             quant = F.embedding(indices, self.embedding)
             counts = torch.bincount(indices, minlength=self.num_codes).float()
             if do_update:
-                sel_idx = indices if update_mask is None else indices[row_mask]
-                self._ema_update(sel.detach(), sel_idx)
+                self._ema_update(flat.detach(), indices, weight)
             commitment = self.beta * F.mse_loss(flat, quant.detach())
             quant_st = flat + (quant - flat).detach()
             probs = counts / counts.sum().clamp_min(1.0)
@@ -145,6 +149,16 @@ class VectorQuantizerEMA(nn.Module):
         return QuantizerOutput(
             quantized, indices.view(b, h, w), commitment, perplexity, usage, dead
         )
+
+    def _is_initialized(self) -> bool:
+        # Cached on the host so a GPU step does not sync on the buffer; reset on state load.
+        if self._init_cache is None:
+            self._init_cache = bool(self.initialized)
+        return self._init_cache
+
+    def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
+        self._init_cache = None
+        super()._load_from_state_dict(*args, **kwargs)
 
     @torch.no_grad()
     def nearest(self, flat: Tensor) -> Tensor:
@@ -159,9 +173,14 @@ class VectorQuantizerEMA(nn.Module):
         return F.embedding(indices, self.embedding).permute(0, 3, 1, 2).contiguous()
 
     @torch.no_grad()
-    def _ema_update(self, flat: Tensor, indices: Tensor) -> None:
-        counts = torch.bincount(indices, minlength=self.num_codes).to(flat.dtype)
-        sums = torch.zeros_like(self.embed_sum).index_add_(0, indices, flat)
+    def _ema_update(self, flat: Tensor, indices: Tensor, weight: Tensor | None = None) -> None:
+        if weight is None:
+            counts = torch.bincount(indices, minlength=self.num_codes).to(flat.dtype)
+            sums = torch.zeros_like(self.embed_sum).index_add_(0, indices, flat)
+        else:
+            counts = torch.bincount(indices, weights=weight, minlength=self.num_codes)
+            counts = counts.to(flat.dtype)
+            sums = torch.zeros_like(self.embed_sum).index_add_(0, indices, flat * weight[:, None])
         if _world_size() > 1:
             dist.all_reduce(counts)
             dist.all_reduce(sums)
@@ -171,23 +190,28 @@ class VectorQuantizerEMA(nn.Module):
         smoothed = (self.cluster_size + self.eps) / (n + self.num_codes * self.eps) * n
         self.embedding.copy_(self.embed_sum / smoothed.unsqueeze(1))
         if self.restart_dead:
-            self._restart_dead(flat)
+            self._restart_dead(flat, weight)
 
     @torch.no_grad()
-    def _restart_dead(self, flat: Tensor) -> None:
-        dead = self.cluster_size < self.dead_code_threshold
-        if _world_size() > 1:
-            dist.broadcast(dead, 0)
-        n_dead = int(dead.sum())
-        if n_dead == 0 or flat.shape[0] == 0:
+    def _restart_dead(self, flat: Tensor, weight: Tensor | None = None) -> None:
+        """Replace dead codes by random current encoder outputs, without a host sync.
+
+        Candidates are rows with a positive ``weight`` (all rows when ``None``).
+        """
+        if flat.shape[0] == 0:
             return
-        pick = torch.randint(0, flat.shape[0], (n_dead,), device=flat.device)
+        dead = (self.cluster_size < self.dead_code_threshold).unsqueeze(1)
+        if weight is None:
+            pick = torch.randint(0, flat.shape[0], (self.num_codes,), device=flat.device)
+        else:  # an all-zero weight falls back to uniform picks (multinomial needs mass)
+            p = weight + (weight.sum() <= 0).to(weight.dtype)
+            pick = torch.multinomial(p, self.num_codes, replacement=True)
         fresh = flat[pick]
         if _world_size() > 1:
             dist.broadcast(fresh, 0)
-        self.embedding[dead] = fresh
-        self.cluster_size[dead] = 1.0
-        self.embed_sum[dead] = fresh
+        self.embedding.copy_(torch.where(dead, fresh, self.embedding))
+        self.embed_sum.copy_(torch.where(dead, fresh, self.embed_sum))
+        self.cluster_size.copy_(torch.where(dead.squeeze(1), 1.0, self.cluster_size))
 
     @torch.no_grad()
     def _data_init(self, flat: Tensor) -> None:
@@ -212,3 +236,4 @@ class VectorQuantizerEMA(nn.Module):
             self.embed_sum.copy_(embed)
             self.cluster_size.fill_(1.0)
         self.initialized.fill_(True)
+        self._init_cache = True

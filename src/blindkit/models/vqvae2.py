@@ -103,7 +103,7 @@ class VQVAE2(nn.Module):
         decay: float = 0.99,
         beta: float = 0.25,
         codebook_init: str = "kmeans",
-        dead_code_threshold: float = 1e-3,
+        dead_code_threshold: float = 1.0,
     ) -> None:
         super().__init__()
         codes = [num_codes, num_codes] if isinstance(num_codes, int) else list(num_codes)

@@ -78,6 +78,23 @@ class VQTaskBase(pl.LightningModule):
             gradient_clip_val, gradient_clip_algorithm = self.gradient_clip_norm, "norm"
         self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
 
+    # ----------------------------------------------------------------- resume
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # RNG states (plain tensors, safe under weights_only) so a resumed run draws the same
+        # dead-code restarts and overlays as an uninterrupted one.
+        rng: dict[str, Any] = {"torch": torch.get_rng_state()}
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            rng["cuda"] = torch.cuda.get_rng_state_all()
+        checkpoint["blindkit_rng"] = rng
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        rng = checkpoint.get("blindkit_rng")
+        if not rng:
+            return
+        torch.set_rng_state(rng["torch"])
+        if "cuda" in rng and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(rng["cuda"])
+
     # ----------------------------------------------------------------- guards, logging
     def check_finite(self, terms: dict[str, Tensor]) -> None:
         """Raise :class:`NonFiniteLossError` naming the step and the first bad term."""

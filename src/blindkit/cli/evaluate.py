@@ -1,0 +1,84 @@
+"""``blindkit evaluate``: score the blindness of a checkpoint (metrics.json, report.md, grids)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+__all__ = ["build_parser", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``blindkit evaluate``."""
+    p = argparse.ArgumentParser(
+        prog="blindkit evaluate",
+        description=(
+            "Score a checkpoint against mask-given inpainting on a fixed overlay set (the "
+            "paper's Table IV protocol: L1/MSE/PSNR inside M), with latent leakage, a linear "
+            "probe and codebook health. Writes OUT/metrics.json, OUT/report.md and "
+            "OUT/grid_<class>.png."
+        ),
+    )
+    p.add_argument("--ckpt", required=True, help="checkpoint to evaluate (BlindTask or VQVAETask)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--overlay-set", help="fixed overlay set folder (blindkit data overlay-set)")
+    src.add_argument("--config", help="recipe whose data's validation split is evaluated instead")
+    p.add_argument("--baseline-ckpt", help="non-blind VQ-VAE checkpoint scored on the same images")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--batch-size", type=int, default=16, help="images per forward pass (16)")
+    p.add_argument("--device", default="cpu", help="torch device (cpu)")
+    p.add_argument("--max-images", type=int, help="at most this many images per class")
+    p.add_argument(
+        "--probe-features",
+        choices=("mean-max", "flatten"),
+        default="mean-max",
+        help="latent features of the linear probe (mean-max)",
+    )
+    p.add_argument("--probe-seed", type=int, default=0, help="seed of the probe's split (0)")
+    p.add_argument("--inpaint-radius", type=float, default=3.0, help="OpenCV radius in px (3)")
+    p.add_argument("--grid-images", type=int, default=6, help="rows of each class grid (6)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return p
+
+
+def _db(value: float | None) -> str:
+    return "n/a (no non-empty mask)" if value is None else f"{value:.2f} dB"
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit evaluate``; returns the exit status."""
+    args = build_parser().parse_args(list(argv))
+    from blindkit.checkpoint import CheckpointError
+    from blindkit.data.errors import DataError
+    from blindkit.evaluation import EvaluationError, evaluate
+
+    try:
+        metrics = evaluate(
+            args.ckpt,
+            overlay_set=args.overlay_set,
+            baseline_ckpt=args.baseline_ckpt,
+            out_dir=args.out,
+            config=args.config,
+            batch_size=args.batch_size,
+            device=args.device,
+            max_images=args.max_images,
+            probe_pooling=args.probe_features,
+            probe_seed=args.probe_seed,
+            inpaint_radius=args.inpaint_radius,
+            grid_images=args.grid_images,
+            progress=not args.no_progress,
+        )
+    except (CheckpointError, EvaluationError, DataError) as exc:
+        print(f"blindkit evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    for name, c in metrics["classes"].items():
+        s = c["summary"]
+        probe = c["leakage"]["model"]["probe"]
+        acc = "n/a" if probe["accuracy"] is None else f"{100 * probe['accuracy']:.1f}%"
+        print(
+            f"{name}: PSNR inside M, model (no mask) {_db(s['psnr_inside_model'])} vs "
+            f"Telea (mask) {_db(s['psnr_inside_telea'])}; probe accuracy {acc}"
+        )
+    print(f"wrote {args.out}/metrics.json and {args.out}/report.md")
+    return 0

@@ -1,0 +1,54 @@
+"""``blindkit export``: the blind encoder (x -> e) or the whole autoencoder, ONNX or TorchScript."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+__all__ = ["build_parser", "main"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``blindkit export``."""
+    from blindkit.evaluation.export import ONNX_OPSET
+
+    p = argparse.ArgumentParser(
+        prog="blindkit export",
+        description=(
+            "Export a checkpoint's network in eval mode (codebooks frozen): the encoder "
+            "(image -> latent e) or the full autoencoder (image -> reconstruction). Input "
+            "'image' is (B, 3, H, W) float32 in [0, 1], H and W multiples of 8; batch, H and W "
+            "are dynamic."
+        ),
+    )
+    p.add_argument("--ckpt", required=True, help="checkpoint to export")
+    p.add_argument("--format", choices=("onnx", "torchscript"), required=True)
+    p.add_argument("--part", choices=("encoder", "full"), default="encoder", help="(encoder)")
+    p.add_argument("--out", required=True, help="output file (.onnx or .pt)")
+    p.add_argument("--opset", type=int, default=ONNX_OPSET, help=f"ONNX opset ({ONNX_OPSET})")
+    p.add_argument("--example-size", type=int, default=64, help="side of the tracing input (64)")
+    return p
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit export``; returns the exit status."""
+    args = build_parser().parse_args(list(argv))
+    from blindkit.checkpoint import CheckpointError, load_vqvae
+    from blindkit.evaluation.export import ExportError, export_model
+
+    try:
+        net = load_vqvae(args.ckpt)
+        out = export_model(
+            net,
+            args.out,
+            format=args.format,
+            part=args.part,
+            example_size=args.example_size,
+            opset=args.opset,
+        )
+    except (CheckpointError, ExportError) as exc:
+        print(f"blindkit export: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.part} as {args.format} to {out}")
+    return 0

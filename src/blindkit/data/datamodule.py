@@ -1,0 +1,338 @@
+"""``BlindDataModule``: Siamese pairs (x_c, x_c', M) made afresh at every step (§III-B).
+
+The DataLoader only reads and resizes backgrounds (Z_c) and natural images (Z_c'). When a batch
+reaches the device, ``on_after_batch_transfer`` augments it with kornia and pastes cut-outs
+from the bank with :class:`~blindkit.data.overlay.Overlay` (torchgeo style), so every batch
+that reaches the task follows :class:`~blindkit.batch.BlindBatch`.
+
+Validation uses the held-out split with overlays drawn from a fixed seed per batch: the same
+pairs every epoch.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Literal
+
+import lightning.pytorch as pl
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader
+
+from blindkit.batch import BlindBatch
+from blindkit.data.augment import TrainAugmentation
+from blindkit.data.class_sets import ClassSet
+from blindkit.data.cutouts import CutoutBank, progress_bar
+from blindkit.data.datasets import BackgroundDataset, NaturalCollate, NaturalDataset, ResizeMode
+from blindkit.data.errors import ClassSetError, DataError, EmptySplitError
+from blindkit.data.overlay import Overlay, OverlayOutput
+from blindkit.data.source import (
+    BadSampleLog,
+    HeldOutSplit,
+    ImageRef,
+    ObjectRef,
+    OnBadSample,
+    Source,
+)
+from blindkit.registry import register
+
+__all__ = ["BlindDataModule", "Split"]
+
+Pair = tuple[Source, ImageRef]
+
+
+class Split:
+    """The images and objects of one split (train or held-out)."""
+
+    def __init__(self) -> None:
+        self.backgrounds: list[Pair] = []
+        self.naturals: list[Pair] = []
+        self.objects: list[tuple[Source, ObjectRef]] = []
+
+
+@register("datamodule", "blind-pairs")
+class BlindDataModule(pl.LightningDataModule):
+    """Blinding data from overlay sources, mask providers and a class set.
+
+    Args:
+        sources: where backgrounds, natural images and cut-outs come from
+            (``coco``, ``mask-folder``, ``cutout-folder``, ``image-folder``...).
+        class_set: the classes to blind (``car``, ``vehicles``, ``classes`` with names...).
+        overlay: the compositing module; ``None`` uses :class:`Overlay` defaults.
+        image_size: output side, or ``(H, W)``; divisible by 8 (VQ-VAE-2 downsamples by 8).
+        resize: ``resize`` stretches images to the size; ``letterbox`` keeps their aspect
+            ratio and pads with ``pad_value``. Masks are resized nearest-neighbour.
+        pad_value: grey level of letterbox padding.
+        cutout_size: canvas side of the cut-out bank.
+        max_cutouts: at most this many cut-outs (a seeded random subset) per split.
+        background_sources: names of the sources whose Z_c serve as backgrounds; ``None``
+            uses every source's.
+        batch_size: backgrounds per batch.
+        num_workers: DataLoader workers.
+        pin_memory: pin host memory for faster transfer to a GPU.
+        persistent_workers: keep workers alive between epochs (needs ``num_workers > 0``).
+        natural_ratio: natural images (Z_c' with class masks, for L_r) per background.
+        held_out: the held-out split (default: 10 % of images by hash of their file name);
+            evaluation overlay sets and validation come only from it.
+        exclude_held_out: keep held-out images out of training.
+        augment: apply ``augmentation`` to training batches.
+        augmentation: train-time kornia augmentation; ``None`` uses the defaults.
+        mask_mode: ``binary`` puts the binary M in ``overlay_mask``; ``soft`` the
+            compositing weight (feathered edges).
+        on_bad_sample: ``raise`` at the first bad file, annotation or mask; ``skip`` it and
+            count all skipped in one warning at the end of setup.
+        verify_images: decode every image once during setup, so a corrupt file fails there
+            (or is skipped), never mid-epoch.
+        val_size: at most this many held-out backgrounds in validation.
+        seed: seed of the cut-out subset and of the fixed validation overlays.
+        progress: show progress bars during setup.
+    """
+
+    def __init__(
+        self,
+        sources: list[Source],
+        class_set: ClassSet,
+        overlay: Overlay | None = None,
+        image_size: int | tuple[int, int] = 128,
+        resize: ResizeMode = "letterbox",
+        pad_value: float = 0.5,
+        cutout_size: int = 64,
+        max_cutouts: int | None = 4096,
+        background_sources: list[str] | None = None,
+        batch_size: int = 16,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+        persistent_workers: bool = False,
+        natural_ratio: float = 0.0,
+        held_out: HeldOutSplit | None = None,
+        exclude_held_out: bool = True,
+        augment: bool = True,
+        augmentation: TrainAugmentation | None = None,
+        mask_mode: Literal["binary", "soft"] = "binary",
+        on_bad_sample: OnBadSample = "raise",
+        verify_images: bool = True,
+        val_size: int | None = 256,
+        seed: int = 0,
+        progress: bool = False,
+    ) -> None:
+        super().__init__()
+        size = (image_size, image_size) if isinstance(image_size, int) else tuple(image_size)
+        if len(size) != 2 or size[0] % 8 or size[1] % 8 or min(size) <= 0:
+            raise ValueError(f"image_size must be positive and divisible by 8, got {image_size}")
+        if not sources:
+            raise ValueError("BlindDataModule needs at least one source")
+        if natural_ratio < 0 or batch_size < 1:
+            raise ValueError("natural_ratio must be >= 0 and batch_size >= 1")
+        self.sources, self.class_set = list(sources), class_set
+        self.overlay = overlay if overlay is not None else Overlay()
+        self.size: tuple[int, int] = (int(size[0]), int(size[1]))
+        self.resize, self.pad_value = resize, pad_value
+        self.cutout_size, self.max_cutouts = cutout_size, max_cutouts
+        self.background_sources = background_sources
+        self.batch_size, self.num_workers = batch_size, num_workers
+        self.pin_memory = pin_memory
+        self.persistent_workers = persistent_workers and num_workers > 0
+        self.natural_ratio = natural_ratio
+        self.held_out = held_out if held_out is not None else HeldOutSplit()
+        self.exclude_held_out = exclude_held_out
+        self.augmentation = (augmentation or TrainAugmentation()) if augment else None
+        self.mask_mode, self.on_bad_sample = mask_mode, on_bad_sample
+        self.verify_images, self.val_size = verify_images, val_size
+        self.seed, self.progress = seed, progress
+        self.train_split, self.val_split = Split(), Split()
+        self.banks: dict[str, CutoutBank] = {}
+        self._device_banks: dict[tuple[str, str], CutoutBank] = {}
+        self.bad = BadSampleLog(on_bad_sample)
+        self._ready = False
+
+    # ------------------------------------------------------------------ setup
+    def scan(self) -> None:
+        """Scan the sources and split them into train / held-out (no image decoding)."""
+        names = {s.name for s in self.sources}
+        for wanted in self.background_sources or ():
+            if wanted not in names:
+                raise DataError(
+                    f"background_sources names {wanted!r}; the sources are {', '.join(sorted(names))}"
+                )
+        self.train_split, self.val_split = Split(), Split()
+        n_objects = 0
+        found: list[str] = []
+        known: dict[str, list[str]] = {}
+        for src in self.sources:
+            index = src.scan(self.class_set, self.bad)
+            n_objects += len(index.objects)
+            found += index.classes
+            if index.categories:
+                known[src.name] = index.categories
+            use_bg = self.background_sources is None or src.name in self.background_sources
+            for ref in index.backgrounds if use_bg else []:
+                self._split_for(ref).backgrounds.append((src, ref))
+            for ref in index.naturals:
+                self._split_for(ref).naturals.append((src, ref))
+            for obj in index.objects:
+                self._split_for(obj.image).objects.append((src, obj))
+        missing = self.class_set.missing(found)
+        if missing:
+            listing = "; ".join(f"{k}: {', '.join(v)}" for k, v in known.items()) or "(none)"
+            raise ClassSetError(
+                f"class set {self.class_set.name!r}: {', '.join(map(repr, missing))} is in none "
+                f"of the sources; their classes are {listing}"
+            )
+        if n_objects == 0:
+            raise EmptySplitError(
+                f"class set {self.class_set.name!r} matches no usable object in "
+                f"{', '.join(s.name for s in self.sources)} (check the class names, min_area, "
+                "min_visibility)"
+            )
+
+    def _split_for(self, ref: ImageRef) -> Split:
+        if self.held_out(ref.key):
+            return self.val_split
+        return self.train_split
+
+    def verify(self, items: list[Pair], natural: bool, what: str) -> list[Pair]:
+        """The items that load (all of them when ``verify_images`` is off); others reported."""
+        if not self.verify_images:
+            return items
+        kept, bar = [], progress_bar(len(items), f"verify {what}", self.progress)
+        for src, ref in items:
+            try:
+                src.load_natural(ref) if natural else src.load_image(ref)
+                kept.append((src, ref))
+            except DataError as exc:
+                self.bad.report(exc)
+            if bar is not None:
+                bar.update(1)
+        if bar is not None:
+            bar.close()
+        return kept
+
+    def setup(self, stage: str | None = None) -> None:
+        """Scan, verify, build the cut-out banks and the datasets (once)."""
+        if self._ready:
+            return
+        self.scan()
+        tr, va = self.train_split, self.val_split
+        train_bg = tr.backgrounds + ([] if self.exclude_held_out else va.backgrounds)
+        train_nat = tr.naturals + ([] if self.exclude_held_out else va.naturals)
+        train_obj = tr.objects + ([] if self.exclude_held_out else va.objects)
+        val_bg = va.backgrounds[: self.val_size] if self.val_size is not None else va.backgrounds
+        train_bg = self.verify(train_bg, False, "backgrounds")
+        val_bg = self.verify(val_bg, False, "held-out backgrounds")
+        if self.natural_ratio > 0:
+            train_nat = self.verify(train_nat, True, "natural images")
+            val_nat = self.verify(va.naturals, True, "held-out natural images")
+        else:
+            val_nat = []
+        if not train_bg:
+            raise EmptySplitError(
+                f"no training backgrounds: every image of the sources contains {self.class_set.name!r} "
+                "or is held out; add an image-folder source or lower held_out.fraction"
+            )
+        self.banks["train"] = self._bank(train_obj, self.seed)
+        if va.objects:
+            self.banks["val"] = self._bank(va.objects, self.seed + 1)
+        else:
+            self.banks["val"] = self.banks["train"]
+            if val_bg:
+                warnings.warn(
+                    "the held-out split has no cut-outs; validation pastes training cut-outs",
+                    stacklevel=2,
+                )
+        self.train_set = BackgroundDataset(train_bg, self.size, self.resize, self.pad_value)
+        self.val_set = BackgroundDataset(val_bg, self.size, self.resize, self.pad_value)
+        self.train_naturals = self._naturals(train_nat)
+        self.val_naturals = self._naturals(val_nat)
+        if self.natural_ratio > 0 and self.train_naturals is None:
+            warnings.warn("natural_ratio > 0 but the sources have no natural images", stacklevel=2)
+        self.bad.warn(f"BlindDataModule.setup ({self.class_set.name})")
+        self._ready = True
+
+    def _bank(self, objects: list[tuple[Source, ObjectRef]], seed: int) -> CutoutBank:
+        return CutoutBank.build(
+            objects, self.cutout_size, self.bad, self.max_cutouts, seed, self.progress
+        )
+
+    def _naturals(self, items: list[Pair]) -> NaturalDataset | None:
+        return NaturalDataset(items, self.size, self.resize, self.pad_value) if items else None
+
+    # ------------------------------------------------------------------ loaders
+    def _loader(self, ds: BackgroundDataset, train: bool) -> DataLoader[Any]:
+        naturals = self.train_naturals if train else self.val_naturals
+        return DataLoader(
+            ds,
+            batch_size=self.batch_size,
+            shuffle=train,
+            drop_last=train and len(ds) > self.batch_size,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.persistent_workers,
+            collate_fn=NaturalCollate(naturals, self.natural_ratio, None if train else self.seed),
+        )
+
+    def train_dataloader(self) -> DataLoader[Any]:
+        return self._loader(self.train_set, train=True)
+
+    def val_dataloader(self) -> Any:
+        if len(self.val_set) == 0:
+            return []
+        return self._loader(self.val_set, train=False)
+
+    def test_dataloader(self) -> Any:
+        return self.val_dataloader()
+
+    # ------------------------------------------------------------------ on the device
+    def bank(self, split: str, device: torch.device) -> CutoutBank:
+        """The ``train``/``val`` cut-out bank on ``device`` (moved once, then cached)."""
+        key = (split, str(device))
+        if key not in self._device_banks:
+            self._device_banks[key] = self.banks[split].to(device)
+        return self._device_banks[key]
+
+    def compose(
+        self, batch: dict[str, Any], train: bool, generator: torch.Generator | None = None
+    ) -> tuple[BlindBatch, OverlayOutput]:
+        """Augment (when ``train``) and overlay a batch of backgrounds on its device.
+
+        Args:
+            batch: ``{"image", "index"?, "natural"?, "natural_mask"?}`` as the loaders yield.
+            train: training (fresh randomness, augmentation) or evaluation (no augmentation;
+                a fixed seed per batch unless ``generator`` is given).
+            generator: draw the overlay from this generator.
+
+        Returns:
+            The :class:`BlindBatch` and the overlay's full output (boxes, parameters).
+        """
+        index: Tensor | None = batch.pop("index", None)
+        image: Tensor = batch["image"]
+        if train and self.augmentation is not None:
+            image, _ = self.augmentation(image)
+            if "natural" in batch:
+                batch["natural"], batch["natural_mask"] = self.augmentation(
+                    batch["natural"], batch["natural_mask"]
+                )
+        if generator is None and not train:
+            first = int(index[0]) if index is not None and index.numel() else 0
+            generator = torch.Generator().manual_seed(self.seed * 7919 + first)
+        bank = self.bank("train" if train else "val", image.device)
+        out = self.overlay(image, bank.rgb, bank.mask, generator=generator)
+        batch["image"], batch["overlay"] = image, out.overlay
+        batch["overlay_mask"] = out.mask if self.mask_mode == "binary" else out.soft_mask
+        batch["boxes"] = out.boxes
+        return batch, out  # type: ignore[return-value]
+
+    def on_after_batch_transfer(self, batch: Any, dataloader_idx: int) -> Any:
+        if not isinstance(batch, dict) or "image" not in batch or "overlay" in batch:
+            return batch
+        trainer = self.trainer
+        train = trainer is None or bool(trainer.training)
+        return self.compose(batch, train)[0]
+
+    def describe(self) -> str:
+        """One paragraph on the splits, for logs and the preview command."""
+        tr, va = self.train_split, self.val_split
+        return (
+            f"class set {self.class_set.name!r}: train {len(tr.backgrounds)} backgrounds (Z_c), "
+            f"{len(tr.naturals)} natural (Z_c'), {len(tr.objects)} cut-outs; held-out "
+            f"{len(va.backgrounds)} / {len(va.naturals)} / {len(va.objects)}"
+        )

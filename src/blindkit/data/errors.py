@@ -1,0 +1,41 @@
+"""The data side's own exception types: each message names the file, key or id at fault."""
+
+from __future__ import annotations
+
+__all__ = [
+    "AnnotationError",
+    "BadImageError",
+    "ClassSetError",
+    "DataError",
+    "EmptySplitError",
+    "MaskError",
+    "OverlaySetError",
+]
+
+
+class DataError(ValueError):
+    """Base of every data error in blindkit (a ``ValueError``, so argparse-style callers cope)."""
+
+
+class BadImageError(DataError):
+    """An image file is missing, unreadable, or of an unsupported layout."""
+
+
+class MaskError(DataError):
+    """A mask file is missing, unreadable, or does not match its image."""
+
+
+class AnnotationError(DataError):
+    """An annotation file is malformed: bad JSON, missing keys, unknown ids, bad geometry."""
+
+
+class ClassSetError(DataError):
+    """A class set names classes the dataset does not have."""
+
+
+class EmptySplitError(DataError):
+    """A split (Z_c, Z_c', cut-outs) came out empty, e.g. a class set that matches no image."""
+
+
+class OverlaySetError(DataError):
+    """A fixed evaluation overlay set folder is malformed; the message names the file."""

@@ -1,0 +1,121 @@
+"""Image and mask files to tensors and back (OpenCV; no PIL needed).
+
+Every reader returns float tensors in ``[0, 1]``: images ``(3, H, W)`` RGB, masks ``(1, H, W)``.
+Grayscale images are repeated to three channels, RGBA images are split into RGB and alpha,
+8- and 16-bit files are both scaled by their own maximum value.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from blindkit.data.errors import BadImageError, MaskError
+
+__all__ = ["IMAGE_SUFFIXES", "read_image", "read_mask", "read_rgba", "to_uint8", "write_png"]
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+
+
+def _decode(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
+    p = Path(path)
+    if not p.is_file():
+        raise error(f"{p}: file not found")
+    try:
+        data = np.fromfile(p, dtype=np.uint8)
+    except OSError as exc:
+        raise error(f"{p}: cannot read ({exc})") from exc
+    arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if arr is None:
+        raise error(f"{p}: not a readable image (corrupt or unsupported format)")
+    if arr.dtype == np.uint8:
+        return arr.astype(np.float32) / 255.0
+    if arr.dtype == np.uint16:
+        return arr.astype(np.float32) / 65535.0
+    if arr.dtype in (np.float32, np.float64):
+        return np.clip(arr.astype(np.float32), 0.0, 1.0)
+    raise error(f"{p}: unsupported pixel type {arr.dtype}")
+
+
+def _channels(
+    arr: np.ndarray, path: str | os.PathLike[str]
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Split a decoded array into ``(H, W, 3)`` RGB and an optional ``(H, W)`` alpha."""
+    if arr.ndim == 2:
+        return np.repeat(arr[:, :, None], 3, axis=2), None
+    c = arr.shape[2]
+    if c == 1:
+        return np.repeat(arr, 3, axis=2), None
+    if c == 2:  # gray + alpha
+        return np.repeat(arr[:, :, :1], 3, axis=2), arr[:, :, 1]
+    if c == 3:
+        return arr[:, :, ::-1], None
+    if c == 4:
+        return arr[:, :, 2::-1], arr[:, :, 3]
+    raise BadImageError(f"{path}: unsupported channel count {c}")
+
+
+def _chw(arr: np.ndarray) -> Tensor:
+    return torch.from_numpy(np.ascontiguousarray(arr.transpose(2, 0, 1)))
+
+
+def read_image(path: str | os.PathLike[str]) -> Tensor:
+    """Read an image as ``(3, H, W)`` RGB float in ``[0, 1]`` (alpha, if any, is dropped).
+
+    Raises:
+        BadImageError: the file is missing, corrupt, or of an unsupported layout.
+    """
+    rgb, _ = _channels(_decode(path, BadImageError), path)
+    return _chw(rgb)
+
+
+def read_rgba(path: str | os.PathLike[str]) -> tuple[Tensor, Tensor | None]:
+    """Read a cut-out: ``(3, H, W)`` RGB and ``(1, H, W)`` alpha, ``None`` when it has none.
+
+    Raises:
+        BadImageError: the file is missing, corrupt, or of an unsupported layout.
+    """
+    rgb, alpha = _channels(_decode(path, BadImageError), path)
+    a = None if alpha is None else torch.from_numpy(np.ascontiguousarray(alpha))[None]
+    return _chw(rgb), a
+
+
+def read_mask(path: str | os.PathLike[str], threshold: float = 0.5) -> Tensor:
+    """Read a mask as binary ``(1, H, W)`` float: a pixel is on where any channel > threshold.
+
+    Raises:
+        MaskError: the file is missing, corrupt, or of an unsupported layout.
+    """
+    arr = _decode(path, MaskError)
+    if arr.ndim == 3:
+        arr = arr[:, :, :3].max(axis=2) if arr.shape[2] != 2 else arr[:, :, 0]
+    return torch.from_numpy((arr > threshold).astype(np.float32))[None]
+
+
+def to_uint8(x: Tensor) -> np.ndarray:
+    """``(C, H, W)`` float in ``[0, 1]`` to ``(H, W, C)`` uint8 in OpenCV's channel order."""
+    arr = (x.detach().float().clamp(0, 1).cpu() * 255.0).round().to(torch.uint8).numpy()
+    arr = arr.transpose(1, 2, 0)
+    if arr.shape[2] == 3:
+        arr = arr[:, :, ::-1]
+    elif arr.shape[2] == 4:
+        arr = arr[:, :, [2, 1, 0, 3]]
+    return np.ascontiguousarray(arr)
+
+
+def write_png(path: str | os.PathLike[str], x: Tensor) -> Path:
+    """Write ``(C, H, W)`` float in ``[0, 1]`` (C in 1, 3, 4) as an 8-bit PNG; returns the path."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if x.ndim != 3 or x.shape[0] not in (1, 3, 4):
+        raise ValueError(
+            f"write_png({p}): expected (C, H, W) with C in 1, 3, 4, got {tuple(x.shape)}"
+        )
+    if not cv2.imwrite(str(p), to_uint8(x)):
+        raise OSError(f"cannot write {p}")
+    return p

@@ -1,0 +1,358 @@
+"""The overlay function O(z_c, z_c', M) of §III-B, batched on the device with kornia.
+
+For each background x_c the :class:`Overlay` module picks ``k`` cut-outs from a bank, warps
+each with its own random affine transform (scale relative to the background, rotation,
+translation, horizontal flip), optionally jitters its colours and feathers its edge, and
+alpha-composites it::
+
+    x_c' = x_c * (1 - M) + o * M
+
+All objects of a batch are warped by **one** ``kornia.geometry.warp_affine`` call with one
+batched matrix; colour and alpha travel through the same call (premultiplied), so image and
+mask get exactly the same transform. The module is pure tensor code: the same forward runs on
+CPU and GPU, with random parameters drawn from a CPU :class:`torch.Generator` so a seed gives
+the same overlays on either device, and every call draws new ones.
+
+Example:
+    >>> import torch
+    >>> ov = Overlay(k_min=1, k_max=2, seed=0)
+    >>> bank_rgb, bank_mask = torch.rand(5, 3, 32, 32), torch.ones(5, 1, 32, 32)
+    >>> out = ov(torch.rand(4, 3, 64, 64), bank_rgb, bank_mask)
+    >>> out.overlay.shape, out.mask.shape, out.boxes.shape
+    (torch.Size([4, 3, 64, 64]), torch.Size([4, 1, 64, 64]), torch.Size([4, 2, 4]))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from kornia.enhance import adjust_hue, adjust_saturation
+from kornia.filters import gaussian_blur2d
+from kornia.geometry.transform import warp_affine
+from torch import Tensor, nn
+
+__all__ = ["Overlay", "OverlayOutput", "OverlayParams", "affine_matrices", "mask_boxes"]
+
+
+@dataclass
+class OverlayParams:
+    """The random draw of one :class:`Overlay` call; every tensor is ``(B, K)`` on the CPU.
+
+    Attributes:
+        index: bank index of each pasted object, ``-1`` for empty slots.
+        scale: the object's longer side as a fraction of the background's shorter side.
+        angle: rotation in degrees.
+        center: ``(B, K, 2)`` object centre in background pixels (x, y).
+        flip: whether the object is mirrored left-right.
+        jitter: ``(B, K, 4)`` brightness, contrast, saturation factors and hue shift (turns).
+    """
+
+    index: Tensor
+    scale: Tensor
+    angle: Tensor
+    center: Tensor
+    flip: Tensor
+    jitter: Tensor
+
+    def record(self, b: int) -> list[dict[str, float | int | bool | list[float]]]:
+        """JSON-able per-object parameters of background ``b`` (for evaluation manifests)."""
+        out: list[dict[str, float | int | bool | list[float]]] = []
+        for j in range(self.index.shape[1]):
+            if int(self.index[b, j]) < 0:
+                continue
+            out.append(
+                {
+                    "bank_index": int(self.index[b, j]),
+                    "scale": round(float(self.scale[b, j]), 6),
+                    "angle": round(float(self.angle[b, j]), 4),
+                    "center": [round(float(v), 3) for v in self.center[b, j]],
+                    "flip": bool(self.flip[b, j]),
+                    "jitter": [round(float(v), 5) for v in self.jitter[b, j]],
+                }
+            )
+        return out
+
+
+@dataclass
+class OverlayOutput:
+    """What :class:`Overlay` returns.
+
+    Attributes:
+        overlay: ``(B, 3, H, W)`` x_c'.
+        mask: ``(B, 1, H, W)`` binary M: 1 wherever any pasted object contributes, so x_c' equals
+            x_c exactly where it is 0.
+        soft_mask: ``(B, 1, H, W)`` the compositing weight in ``[0, 1]`` (anti-aliased and, with
+            ``feather > 0``, feathered edges); ``x_c' = x_c (1 - soft) + o soft`` overall.
+        boxes: ``(B, K, 4)`` per-object boxes ``x0, y0, x1, y1`` in pixels (exclusive max) of
+            each object's pasted extent, ``-1`` rows for empty slots or objects off the image.
+        params: the random draw, for provenance records.
+    """
+
+    overlay: Tensor
+    mask: Tensor
+    soft_mask: Tensor
+    boxes: Tensor
+    params: OverlayParams
+
+
+def affine_matrices(
+    scale: Tensor, angle: Tensor, center: Tensor, flip: Tensor, src_size: tuple[int, int]
+) -> Tensor:
+    """``(n, 2, 3)`` matrices mapping cut-out pixels to background pixels.
+
+    Each maps the cut-out's centre to ``center``, mirrors it when ``flip``, rotates it by
+    ``angle`` degrees and scales it by ``scale`` (pixels of background per pixel of cut-out).
+
+    Args:
+        scale: ``(n,)`` zoom factors.
+        angle: ``(n,)`` degrees.
+        center: ``(n, 2)`` destination centres (x, y).
+        flip: ``(n,)`` booleans.
+        src_size: ``(h, w)`` of the cut-out canvas.
+    """
+    h, w = src_size
+    rad = angle * (math.pi / 180.0)
+    cos, sin = torch.cos(rad) * scale, torch.sin(rad) * scale
+    f = 1.0 - 2.0 * flip.to(scale.dtype)  # -1 mirrors x
+    a = torch.stack([torch.stack([cos * f, -sin], -1), torch.stack([sin * f, cos], -1)], -2)
+    c_src = torch.tensor([(w - 1) / 2.0, (h - 1) / 2.0], dtype=scale.dtype, device=scale.device)
+    t = center - a @ c_src
+    return torch.cat([a, t.unsqueeze(-1)], dim=-1)
+
+
+def mask_boxes(masks: Tensor, threshold: float = 0.0) -> Tensor:
+    """``(n, 4)`` boxes ``x0, y0, x1, y1`` (exclusive) of ``(n, 1, H, W)`` masks; ``-1`` if empty.
+
+    Boolean masks are used as they are; others are thresholded (``> threshold``).
+    """
+    on = masks[:, 0] if masks.dtype == torch.bool else masks[:, 0] > threshold
+    cols, rows = on.any(dim=1), on.any(dim=2)
+    w, h = cols.shape[1], rows.shape[1]
+    x0 = cols.float().argmax(dim=1)
+    x1 = w - cols.flip(1).float().argmax(dim=1)
+    y0 = rows.float().argmax(dim=1)
+    y1 = h - rows.flip(1).float().argmax(dim=1)
+    boxes = torch.stack([x0, y0, x1, y1], dim=1).float()
+    empty = ~cols.any(dim=1)
+    return torch.where(empty.unsqueeze(1), torch.full_like(boxes, -1.0), boxes)
+
+
+class Overlay(nn.Module):
+    """Paste ``k`` random cut-outs into every background of a batch (§III-B).
+
+    Args:
+        k_min: fewest objects per background (>= 0).
+        k_max: most objects per background (>= ``k_min``, >= 1).
+        scale: range of the object's longer side as a fraction of the background's shorter
+            side (the bank's canvases fit their object tightly).
+        rotation: rotations are drawn uniformly in ``[-rotation, rotation]`` degrees.
+        translate: object centres are drawn uniformly over the central ``translate``
+            fraction of the image (1.0: anywhere).
+        flip: probability of mirroring an object left-right.
+        brightness: multiplicative brightness factor drawn in ``[1 - b, 1 + b]``.
+        contrast: contrast factor (about the object's mean grey) in ``[1 - c, 1 + c]``.
+        saturation: saturation factor in ``[1 - s, 1 + s]``.
+        hue: hue shift in ``[-hue, hue]`` turns (<= 0.5).
+        feather: Gaussian sigma in pixels of a feathered, inward-fading mask edge (0: off).
+        binary_threshold: M = soft mask > this (0.0: every pixel an object touches).
+        seed: seed of the module's own CPU generator; ``None`` draws from torch's global RNG
+            (which ``seed_everything`` seeds).
+    """
+
+    def __init__(
+        self,
+        k_min: int = 1,
+        k_max: int = 2,
+        scale: tuple[float, float] = (0.25, 0.6),
+        rotation: float = 15.0,
+        translate: float = 0.8,
+        flip: float = 0.5,
+        brightness: float = 0.0,
+        contrast: float = 0.0,
+        saturation: float = 0.0,
+        hue: float = 0.0,
+        feather: float = 0.0,
+        binary_threshold: float = 0.0,
+        seed: int | None = None,
+    ) -> None:
+        super().__init__()
+        if k_min < 0 or k_max < max(k_min, 1):
+            raise ValueError(f"need 0 <= k_min <= k_max and k_max >= 1, got {k_min}, {k_max}")
+        if not 0 < scale[0] <= scale[1]:
+            raise ValueError(f"scale must be 0 < min <= max, got {tuple(scale)}")
+        for name, v, hi in (
+            ("translate", translate, 1.0),
+            ("flip", flip, 1.0),
+            ("brightness", brightness, 1.0),
+            ("contrast", contrast, 1.0),
+            ("saturation", saturation, 1.0),
+            ("hue", hue, 0.5),
+        ):
+            if not 0.0 <= v <= hi:
+                raise ValueError(f"{name} must be in [0, {hi}], got {v}")
+        if feather < 0 or rotation < 0 or not 0 <= binary_threshold < 1:
+            raise ValueError("feather and rotation must be >= 0, binary_threshold in [0, 1)")
+        self.k_min, self.k_max = k_min, k_max
+        self.scale = (float(scale[0]), float(scale[1]))
+        self.rotation, self.translate, self.flip = rotation, translate, flip
+        self.jitter = (brightness, contrast, saturation, hue)
+        self.feather, self.binary_threshold = feather, binary_threshold
+        self.generator: torch.Generator | None = None
+        if seed is not None:
+            self.reseed(seed)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the module's random stream at ``seed``."""
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    def extra_repr(self) -> str:
+        return (
+            f"k=[{self.k_min}, {self.k_max}], scale={self.scale}, rotation={self.rotation}, "
+            f"translate={self.translate}, flip={self.flip}, jitter={self.jitter}, "
+            f"feather={self.feather}"
+        )
+
+    def sample(
+        self, b: int, n_bank: int, size: tuple[int, int], generator: torch.Generator | None = None
+    ) -> OverlayParams:
+        """Draw the parameters of one call for ``b`` backgrounds of ``size`` = (H, W)."""
+        g = generator if generator is not None else self.generator
+        kk, (h, w) = self.k_max, size
+        u = torch.rand(b, kk, 10, generator=g, dtype=torch.float64)
+        k = torch.randint(self.k_min, self.k_max + 1, (b,), generator=g)
+        index = torch.randint(0, n_bank, (b, kk), generator=g)
+        index = torch.where(torch.arange(kk).unsqueeze(0) < k.unsqueeze(1), index, -1)
+        lo, hi = self.scale
+        scale = lo + (hi - lo) * u[..., 0]
+        angle = (2 * u[..., 1] - 1) * self.rotation
+        t = self.translate
+        center = torch.stack(
+            [((1 - t) / 2 + t * u[..., 2]) * (w - 1), ((1 - t) / 2 + t * u[..., 3]) * (h - 1)],
+            dim=-1,
+        )
+        flip = u[..., 4] < self.flip
+        br, co, sa, hu = self.jitter
+        jitter = torch.stack(
+            [
+                1 + br * (2 * u[..., 5] - 1),
+                1 + co * (2 * u[..., 6] - 1),
+                1 + sa * (2 * u[..., 7] - 1),
+                hu * (2 * u[..., 8] - 1),
+            ],
+            dim=-1,
+        )
+        return OverlayParams(
+            index, scale.float(), angle.float(), center.float(), flip, jitter.float()
+        )
+
+    def _colour(self, rgb: Tensor, alpha: Tensor, factors: Tensor) -> Tensor:
+        br, co, sa, hu = self.jitter
+        if br > 0:
+            rgb = rgb * factors[:, 0].view(-1, 1, 1, 1)
+        if co > 0:
+            grey = rgb.mean(1, keepdim=True)
+            mean = (grey * alpha).sum((2, 3), keepdim=True) / alpha.sum(
+                (2, 3), keepdim=True
+            ).clamp_min(1e-6)
+            rgb = (rgb - mean) * factors[:, 1].view(-1, 1, 1, 1) + mean
+        rgb = rgb.clamp(0, 1)
+        if sa > 0:
+            rgb = adjust_saturation(rgb, factors[:, 2])
+        if hu > 0:
+            rgb = adjust_hue(rgb, factors[:, 3] * 2 * math.pi)
+        return rgb.clamp(0, 1)
+
+    def _composite(
+        self, image: Tensor, valid: Tensor, premult: Tensor, soft: Tensor, on: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Paste the warped objects slot by slot: each slot is one vectorised step."""
+        b, kk = valid.shape
+        if kk == 1 and bool(valid.all()):  # the common case: one object each, no indexing
+            return torch.addcmul(premult, image, 1 - soft), soft, on.to(image.dtype)
+        out, keep, mask = (
+            image.clone(),
+            torch.ones_like(image[:, :1]),
+            torch.zeros_like(image[:, :1]),
+        )
+        pos = torch.cumsum(valid.reshape(-1), 0).reshape(b, kk) - 1  # row of each slot in `soft`
+        for j in range(kk):  # K slots (a handful), each over the whole batch
+            rows = valid[:, j].nonzero().squeeze(1)
+            if rows.numel() == 0:
+                continue
+            src = pos[rows, j]
+            s = soft[src]
+            out[rows] = torch.addcmul(premult[src], out[rows], 1 - s)
+            keep[rows] = keep[rows] * (1 - s)
+            mask[rows] = torch.maximum(mask[rows], on[src].to(image.dtype))
+        return out, 1 - keep, mask
+
+    def forward(
+        self,
+        image: Tensor,
+        cutouts: Tensor,
+        cutout_masks: Tensor,
+        generator: torch.Generator | None = None,
+    ) -> OverlayOutput:
+        """Composite random cut-outs into ``image``.
+
+        Args:
+            image: ``(B, 3, H, W)`` backgrounds x_c in ``[0, 1]``.
+            cutouts: ``(N, 3, h, w)`` bank of cut-out colours (float in ``[0, 1]`` or uint8),
+                each object centred and tightly fitted in its canvas.
+            cutout_masks: ``(N, 1, h, w)`` their alpha masks (float or uint8).
+            generator: draw from this generator instead of the module's (e.g. a fixed seed
+                per validation batch).
+
+        Returns:
+            :class:`OverlayOutput` with x_c', binary and soft M, boxes and the parameters.
+        """
+        if image.ndim != 4 or image.shape[1] != 3:
+            raise ValueError(f"image must be (B, 3, H, W), got {tuple(image.shape)}")
+        n, _, ch, cw = cutouts.shape
+        if n == 0:
+            raise ValueError("the cut-out bank is empty: nothing to overlay")
+        if cutout_masks.shape != (n, 1, ch, cw) or cutouts.shape[1] != 3:
+            raise ValueError(
+                f"cutouts must be (N, 3, h, w) and cutout_masks (N, 1, h, w); got "
+                f"{tuple(cutouts.shape)} and {tuple(cutout_masks.shape)}"
+            )
+        b, _, h, w = image.shape
+        dev, dt = image.device, image.dtype
+        p = self.sample(b, n, (h, w), generator)
+        valid = p.index >= 0
+        sel = p.index[valid].to(dev)
+        rgb, alpha = cutouts[sel].to(dt), cutout_masks[sel].to(dt)
+        if cutouts.dtype == torch.uint8:
+            rgb = rgb / 255.0
+        if cutout_masks.dtype == torch.uint8:
+            alpha = alpha / 255.0
+        if any(v > 0 for v in self.jitter) and rgb.shape[0]:
+            rgb = self._colour(rgb, alpha, p.jitter[valid].to(dev, dt))
+        zoom = p.scale[valid] * (min(h, w) / max(ch, cw))
+        mats = affine_matrices(zoom, p.angle[valid], p.center[valid], p.flip[valid], (ch, cw))
+        warped = warp_affine(
+            torch.cat([rgb * alpha, alpha], dim=1),
+            mats.to(dev, dt),
+            dsize=(h, w),
+            mode="bilinear",
+            padding_mode="zeros",
+            align_corners=True,
+        )
+        premult, a = warped[:, :3], warped[:, 3:]
+        on = a > self.binary_threshold  # where each object contributes
+        soft = a
+        if self.feather > 0:
+            ks = 2 * math.ceil(3 * self.feather) + 1
+            blurred = gaussian_blur2d(a, (ks, ks), (self.feather, self.feather), "constant")
+            soft = torch.minimum(a, blurred)  # fades inward, never grows past the object
+        if self.binary_threshold > 0:
+            soft = soft * on
+        if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
+            premult = premult * (soft / a.clamp_min(1e-6))
+        out, soft_mask, mask = self._composite(image, valid.to(dev), premult, soft, on)
+        boxes = torch.full((b, self.k_max, 4), -1.0, device=dev, dtype=dt)
+        if sel.numel():
+            boxes[valid.to(dev)] = mask_boxes(on)
+        return OverlayOutput(out, mask, soft_mask, boxes, p)

@@ -1,0 +1,34 @@
+"""Downstream tasks on frozen (blind) encoders: pose regression and the PoseNet baseline.
+
+Subclass :class:`DownstreamTask` and register it (``@register("downstream_task", name)``)
+to add your own task; see ``docs/localisation.md``.
+"""
+
+from blindkit.downstream.base import DownstreamTask, load_encoder, probe_channels
+from blindkit.downstream.data import LatentFrames, PoseDataError, PoseDataModule, PoseFrames, read_poses
+from blindkit.downstream.heads import PoseHead, ResNetBackbone
+from blindkit.downstream.losses import HomoscedasticPoseLoss
+from blindkit.downstream.metrics import PoseErrors, median, pose_errors
+from blindkit.downstream.plot import plot_trajectories
+from blindkit.downstream.pose_tasks import PoseBatch, PoseNetTask, PoseRegressionTask
+
+__all__ = [
+    "DownstreamTask",
+    "HomoscedasticPoseLoss",
+    "LatentFrames",
+    "PoseBatch",
+    "PoseDataError",
+    "PoseDataModule",
+    "PoseErrors",
+    "PoseFrames",
+    "PoseHead",
+    "PoseNetTask",
+    "PoseRegressionTask",
+    "ResNetBackbone",
+    "load_encoder",
+    "median",
+    "plot_trajectories",
+    "pose_errors",
+    "probe_channels",
+    "read_poses",
+]

@@ -1,0 +1,126 @@
+"""Pure ``nn.Module`` pose networks: a head on a latent map, and a ResNet-style backbone."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from torch import Tensor, nn
+
+__all__ = ["PoseHead", "ResNetBackbone"]
+
+
+class PoseHead(nn.Module):
+    """Regress a pose from a feature map: convolutions, pooling, fully connected layers.
+
+    Outputs a translation (3) and a log-quaternion (3). Dropout acts only in training mode.
+
+    Args:
+        in_channels: channels of the input map (the latent e).
+        channels: width of the convolutions.
+        convs: number of 3x3 convolution + BatchNorm + ReLU blocks (0: none).
+        pool: side of the adaptive average pooling grid (1: global pooling); a grid keeps
+            *where* structures are, which a pose needs.
+        hidden: width of the hidden fully connected layer.
+        dropout: dropout probability before the output layer.
+
+    Example:
+        >>> import torch
+        >>> t, logq = PoseHead(16, channels=8, hidden=16)(torch.rand(2, 16, 8, 8))
+        >>> t.shape, logq.shape
+        (torch.Size([2, 3]), torch.Size([2, 3]))
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        channels: int = 128,
+        convs: int = 2,
+        pool: int = 4,
+        hidden: int = 512,
+        dropout: float = 0.3,
+    ) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c = in_channels
+        for i in range(convs):
+            layers += [
+                nn.Conv2d(c, channels, 3, stride=2 if i == convs - 1 else 1, padding=1, bias=False),
+                nn.BatchNorm2d(channels),
+                nn.ReLU(inplace=True),
+            ]
+            c = channels
+        layers.append(nn.AdaptiveAvgPool2d(pool))
+        self.features = nn.Sequential(*layers)
+        self.fc = nn.Sequential(
+            nn.Flatten(),
+            nn.Linear(c * pool * pool, hidden),
+            nn.ReLU(inplace=True),
+            nn.Dropout(dropout),
+        )
+        self.out = nn.Linear(hidden, 6)
+
+    def forward(self, e: Tensor) -> tuple[Tensor, Tensor]:
+        y = self.out(self.fc(self.features(e)))
+        return y[:, :3], y[:, 3:]
+
+
+class _BasicBlock(nn.Module):
+    def __init__(self, cin: int, cout: int, stride: int) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, cout, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(cout)
+        self.conv2 = nn.Conv2d(cout, cout, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(cout)
+        self.relu = nn.ReLU(inplace=True)
+        self.skip: nn.Module = nn.Identity()
+        if stride != 1 or cin != cout:
+            self.skip = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x: Tensor) -> Tensor:
+        y = self.relu(self.bn1(self.conv1(x)))
+        return self.relu(self.bn2(self.conv2(y)) + self.skip(x))
+
+
+class ResNetBackbone(nn.Module):
+    """A small ResNet (basic blocks) from images to a feature map, PoseNet's encoder.
+
+    Args:
+        in_channels: image channels.
+        widths: channels of the four stages.
+        blocks: basic blocks per stage.
+        stem_stride: stride of the 3x3 stem (2 halves the input before the stages).
+
+    The output stride is ``stem_stride * 8``; :attr:`out_channels` is ``widths[-1]``.
+    """
+
+    def __init__(
+        self,
+        in_channels: int = 3,
+        widths: Sequence[int] = (32, 64, 128, 256),
+        blocks: Sequence[int] = (2, 2, 2, 2),
+        stem_stride: int = 2,
+    ) -> None:
+        super().__init__()
+        if len(widths) != len(blocks) or not widths:
+            raise ValueError(f"widths {list(widths)} and blocks {list(blocks)} must have one entry per stage")
+        self.stem = nn.Sequential(
+            nn.Conv2d(in_channels, widths[0], 3, stem_stride, 1, bias=False),
+            nn.BatchNorm2d(widths[0]),
+            nn.ReLU(inplace=True),
+        )
+        stages: list[nn.Module] = []
+        c = widths[0]
+        for i, (w, n) in enumerate(zip(widths, blocks, strict=True)):
+            for j in range(n):
+                stages.append(_BasicBlock(c, w, 2 if (j == 0 and i > 0) else 1))
+                c = w
+        self.stages = nn.Sequential(*stages)
+        self.out_channels = c
+
+    @property
+    def latent_channels(self) -> int:
+        """Channels of the output map (the name :class:`DownstreamTask` looks for)."""
+        return self.out_channels
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.stages(self.stem(x))

@@ -1,0 +1,265 @@
+"""Pose regression (§IV-A): a head on a frozen encoder, and the PoseNet baseline.
+
+Both regress a translation and a log-quaternion, trained with the learnable homoscedastic
+loss of Kendall and Cipolla (2017) initialised at ``s_x = 0``, ``s_q = -3``; translations are
+normalised by the training set's mean and standard deviation; Adam at 1e-4 with a StepLR
+(gamma 0.5). Batches follow :class:`PoseBatch`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, TypedDict
+
+import torch
+from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
+from torch import Tensor, nn
+
+from blindkit.checkpoint import CheckpointError
+from blindkit.downstream.base import DownstreamTask, load_encoder, probe_channels
+from blindkit.downstream.heads import PoseHead, ResNetBackbone
+from blindkit.downstream.losses import HomoscedasticPoseLoss
+from blindkit.downstream.metrics import pose_errors
+from blindkit.downstream.pose import quat_exp, quat_hemisphere, quat_log, quat_normalize
+from blindkit.registry import register
+
+__all__ = ["PoseBatch", "PoseNetTask", "PoseRegressionTask"]
+
+
+class PoseBatch(TypedDict, total=False):
+    """A batch of posed frames.
+
+    Keys:
+        image: ``(B, 3, H, W)`` frames in ``[0, 1]`` (or ``latent`` instead).
+        latent: ``(B, C, h, w)`` precomputed encoder output.
+        translation: ``(B, 3)`` positions (metres, world frame).
+        quaternion: ``(B, 4)`` unit quaternions ``(w, x, y, z)``.
+        floor: ``(B,)`` storey labels.
+        frame: ``(B,)`` frame indices.
+    """
+
+    image: Tensor
+    latent: Tensor
+    translation: Tensor
+    quaternion: Tensor
+    floor: Tensor
+    frame: Tensor
+
+
+@register("downstream_task", "pose-regression")
+class PoseRegressionTask(DownstreamTask):
+    """Regress 6-DoF camera poses from a frozen encoder's latent (the paper's VQ-VAE PoseNet).
+
+    Args:
+        encoder: images -> latent module, or a blindkit checkpoint path.
+        head: the pose head; ``None`` builds a :class:`PoseHead` for the encoder's channels.
+        image_size: input side used to probe the latent's channels when the encoder does not
+            say (``latent_channels``).
+        s_x: initial translation log-variance of the homoscedastic loss.
+        s_q: initial rotation log-variance.
+        learn_loss_weights: learn ``s_x`` and ``s_q``.
+        translation_mean: training-set mean position; ``None`` takes it from the datamodule's
+            ``pose_statistics()`` at fit time.
+        translation_std: training-set standard deviation per axis (same default).
+        min_std: floor of the standard deviation (a single storey has almost no z spread).
+        lr: Adam learning rate.
+        lr_step: epochs between learning-rate halvings (StepLR).
+        lr_gamma: StepLR factor.
+        freeze_encoder: keep the encoder frozen.
+        cache_latents: let the datamodule precompute latents once.
+        optimizer: optional optimiser factory (overrides ``lr``).
+        scheduler: optional scheduler factory (overrides ``lr_step``/``lr_gamma``).
+    """
+
+    def __init__(
+        self,
+        encoder: nn.Module | str,
+        head: nn.Module | None = None,
+        image_size: int = 64,
+        s_x: float = 0.0,
+        s_q: float = -3.0,
+        learn_loss_weights: bool = True,
+        translation_mean: list[float] | None = None,
+        translation_std: list[float] | None = None,
+        min_std: float = 0.5,
+        lr: float = 1e-4,
+        lr_step: int = 30,
+        lr_gamma: float = 0.5,
+        freeze_encoder: bool = True,
+        cache_latents: bool = False,
+        optimizer: OptimizerCallable | None = None,
+        scheduler: LRSchedulerCallable | None = None,
+    ) -> None:
+        enc = load_encoder(encoder)
+        head = head if head is not None else PoseHead(probe_channels(enc, image_size))
+        super().__init__(enc, head, freeze_encoder, cache_latents, optimizer, scheduler)
+        self.save_hyperparameters(ignore=["encoder", "head", "optimizer", "scheduler", "backbone"])
+        self.loss = HomoscedasticPoseLoss(s_x, s_q, learn_loss_weights)
+        self.lr, self.lr_step, self.lr_gamma, self.min_std = lr, lr_step, lr_gamma, min_std
+        self.register_buffer("t_mean", torch.zeros(3))
+        self.register_buffer("t_std", torch.ones(3))
+        self.register_buffer("stats_ready", torch.tensor(False))
+        if translation_mean is not None or translation_std is not None:
+            if translation_mean is None or translation_std is None:
+                raise ValueError("give both translation_mean and translation_std, or neither")
+            self.set_translation_stats(torch.tensor(translation_mean), torch.tensor(translation_std))
+        self._val: list[tuple[Tensor, Tensor, Tensor, Tensor]] = []
+
+    # ----------------------------------------------------------------- normalisation
+    def set_translation_stats(self, mean: Tensor, std: Tensor) -> None:
+        """Set the translation normalisation (``(3,)`` mean and standard deviation)."""
+        if mean.shape != (3,) or std.shape != (3,):
+            raise ValueError(f"translation mean/std must be (3,), got {tuple(mean.shape)}, {tuple(std.shape)}")
+        self.t_mean.copy_(mean.float())
+        self.t_std.copy_(std.float().clamp_min(self.min_std))
+        self.stats_ready.fill_(True)
+
+    def setup(self, stage: str) -> None:
+        if not bool(self.stats_ready) and self._trainer is not None:
+            dm = getattr(self.trainer, "datamodule", None)
+            if dm is None or not hasattr(dm, "pose_statistics"):
+                raise ValueError(
+                    f"{type(self).__name__} needs translation statistics: pass translation_mean "
+                    "and translation_std, or train with a datamodule that has pose_statistics()"
+                )
+            self.set_translation_stats(*dm.pose_statistics())
+        super().setup(stage)
+
+    # ----------------------------------------------------------------- prediction
+    def pose_from_output(self, t_norm: Tensor, logq: Tensor) -> tuple[Tensor, Tensor]:
+        """Metric positions and unit quaternions (``w >= 0``) from the head's outputs."""
+        return t_norm * self.t_std + self.t_mean, quat_hemisphere(quat_normalize(quat_exp(logq)))
+
+    def predict_pose(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor]:
+        """``(B, 3)`` positions and ``(B, 4)`` quaternions for a batch (images or latents)."""
+        return self.pose_from_output(*self.head(self.latent(batch)))
+
+    # ----------------------------------------------------------------- steps
+    def compute_loss(self, batch: dict[str, Any], stage: str) -> Tensor:
+        t_norm, logq = self.head(self.latent(batch))
+        target_t = (batch["translation"].float() - self.t_mean) / self.t_std
+        target_q = quat_log(batch["quaternion"].float())
+        total, l_t, l_q = self.loss(t_norm, logq, target_t, target_q)
+        if not bool(torch.isfinite(total.detach())):
+            raise FloatingPointError(f"non-finite pose loss at step {self.global_step} ({stage})")
+        b = t_norm.shape[0]
+        on_step = stage == "train"
+        self.log(f"{stage}/loss", total.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b, prog_bar=True)
+        self.log(f"{stage}/loss_t", l_t.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b)
+        self.log(f"{stage}/loss_q", l_q.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b)
+        if stage == "train":
+            self.log("train/s_x", self.loss.s_x.detach(), on_step=True, batch_size=b)
+            self.log("train/s_q", self.loss.s_q.detach(), on_step=True, batch_size=b)
+        else:
+            t, q = self.pose_from_output(t_norm.detach(), logq.detach())
+            self._val.append((t, q, batch["translation"].float(), batch["quaternion"].float()))
+        return total
+
+    def _log_errors(self, stage: str) -> None:
+        if not self._val:
+            return
+        t, q, tt, tq = (torch.cat(x) for x in zip(*self._val, strict=True))
+        self._val.clear()
+        s = pose_errors(t, q, tt, tq).summary()
+        for key in ("median_t", "mean_t", "median_t2d", "median_rot"):
+            self.log(f"{stage}/{key}", s[key], prog_bar=key == "median_t")
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_errors("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_errors("test")
+
+    def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, Tensor]:
+        t, q = self.predict_pose(batch)
+        return {"translation": t, "quaternion": q}
+
+    # ----------------------------------------------------------------- optimisation
+    def default_optimizer(self, params: Any) -> torch.optim.Optimizer:
+        """Adam at ``lr`` (1e-4)."""
+        return torch.optim.Adam(params, lr=self.lr)
+
+    def default_scheduler(self, optimizer: torch.optim.Optimizer) -> Any:
+        """StepLR: multiply the learning rate by ``lr_gamma`` every ``lr_step`` epochs."""
+        return torch.optim.lr_scheduler.StepLR(optimizer, step_size=self.lr_step, gamma=self.lr_gamma)
+
+
+@register("downstream_task", "posenet")
+class PoseNetTask(PoseRegressionTask):
+    """PoseNet (Kendall et al.): a ResNet-style CNN regressing poses, trained end to end.
+
+    The paper fine-tunes an ImageNet ResNet; no pretrained weights can be downloaded here, so
+    the backbone trains from scratch unless ``weights`` names a state-dict file (read with
+    ``torch.load(weights_only=True)``).
+
+    Args:
+        backbone: the CNN; ``None`` builds a :class:`ResNetBackbone` with default widths.
+        weights: optional state dict of the backbone (a plain ``state_dict`` or a Lightning
+            checkpoint whose keys start with ``encoder.``).
+        hidden: width of the regression layer after global pooling.
+        dropout: dropout before the output layer.
+        s_x: initial translation log-variance.
+        s_q: initial rotation log-variance.
+        translation_mean: see :class:`PoseRegressionTask`.
+        translation_std: see :class:`PoseRegressionTask`.
+        min_std: floor of the translation standard deviation.
+        lr: Adam learning rate.
+        lr_step: epochs between learning-rate halvings.
+        lr_gamma: StepLR factor.
+    """
+
+    def __init__(
+        self,
+        backbone: ResNetBackbone | None = None,
+        weights: str | None = None,
+        hidden: int = 1024,
+        dropout: float = 0.5,
+        s_x: float = 0.0,
+        s_q: float = -3.0,
+        translation_mean: list[float] | None = None,
+        translation_std: list[float] | None = None,
+        min_std: float = 0.5,
+        lr: float = 1e-4,
+        lr_step: int = 30,
+        lr_gamma: float = 0.5,
+    ) -> None:
+        net = backbone if backbone is not None else ResNetBackbone()
+        if weights is not None:
+            load_backbone_weights(net, weights)
+        head = PoseHead(net.out_channels, convs=0, pool=1, hidden=hidden, dropout=dropout)
+        super().__init__(
+            net,
+            head,
+            s_x=s_x,
+            s_q=s_q,
+            translation_mean=translation_mean,
+            translation_std=translation_std,
+            min_std=min_std,
+            lr=lr,
+            lr_step=lr_step,
+            lr_gamma=lr_gamma,
+            freeze_encoder=False,
+        )
+
+
+def load_backbone_weights(net: nn.Module, path: str | Path) -> None:
+    """Load a backbone state dict from ``path`` with ``weights_only=True``.
+
+    Raises:
+        CheckpointError: the file is missing, unreadable, or its keys do not fit ``net``.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise CheckpointError(f"PoseNet weights file {p} does not exist")
+    try:
+        state = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise CheckpointError(f"cannot read PoseNet weights {p}: {type(exc).__name__}: {exc}") from exc
+    if isinstance(state, dict) and "state_dict" in state:
+        state = {k[len("encoder.") :]: v for k, v in state["state_dict"].items() if k.startswith("encoder.")}
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{p} does not hold a state dict")
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as exc:
+        raise CheckpointError(f"{p}: weights do not fit the PoseNet backbone: {exc}") from exc

@@ -1,0 +1,71 @@
+"""Evaluation, removal and export of blind networks.
+
+* :func:`evaluate`: blindness measured against mask-given inpainting (the paper's Table IV
+  protocol), latent leakage, a linear probe and codebook health; ``metrics.json`` +
+  ``report.md`` + grids.
+* :func:`remove_objects`: mask-free removal, ``x -> D(E(x))`` for image files.
+* :func:`export_model`: the encoder or the whole autoencoder as ONNX or TorchScript.
+"""
+
+from blindkit.evaluation.baselines import IdentityRestorer, OpenCVInpainter, Restorer
+from blindkit.evaluation.codebook import CodebookCounter, perplexity
+from blindkit.evaluation.export import ExportError, Reconstructor, export_model, export_module
+from blindkit.evaluation.leakage import LeakageAccumulator, grid_mask, latent_leakage
+from blindkit.evaluation.metrics import (
+    DATA_RANGE,
+    PSNR_CAP_DB,
+    RegionAccumulator,
+    masked_l1,
+    masked_mse,
+    psnr_from_mse,
+    region_metrics,
+)
+from blindkit.evaluation.probe import (
+    ProbeResult,
+    probe_features,
+    train_linear_probe,
+    wilson_interval,
+)
+from blindkit.evaluation.removal import RemovalError, decode_without_mask, remove_objects
+from blindkit.evaluation.report import render_report, save_class_grid, write_report
+from blindkit.evaluation.runner import evaluate, machine_description
+from blindkit.evaluation.schema import METRICS_SCHEMA, SchemaError, validate
+from blindkit.evaluation.sources import EvaluationError
+
+__all__ = [
+    "DATA_RANGE",
+    "METRICS_SCHEMA",
+    "PSNR_CAP_DB",
+    "CodebookCounter",
+    "EvaluationError",
+    "ExportError",
+    "IdentityRestorer",
+    "LeakageAccumulator",
+    "OpenCVInpainter",
+    "ProbeResult",
+    "Reconstructor",
+    "RegionAccumulator",
+    "RemovalError",
+    "Restorer",
+    "SchemaError",
+    "decode_without_mask",
+    "evaluate",
+    "export_model",
+    "export_module",
+    "grid_mask",
+    "latent_leakage",
+    "machine_description",
+    "masked_l1",
+    "masked_mse",
+    "perplexity",
+    "probe_features",
+    "psnr_from_mse",
+    "region_metrics",
+    "remove_objects",
+    "render_report",
+    "save_class_grid",
+    "train_linear_probe",
+    "validate",
+    "wilson_interval",
+    "write_report",
+]

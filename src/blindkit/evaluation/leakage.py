@@ -1,0 +1,138 @@
+"""Latent leakage: how much of the pasted object reaches the latent codes.
+
+A perfectly blind encoder maps ``x_c'`` to the latent of ``x_c``: ``e_c' = e_c``. For each
+level of the VQ-VAE-2 (top grid ``H/8``, bottom grid ``H/4``) this module measures, per
+image,
+
+* the mean absolute difference ``|e_c' - e_c|`` of the quantised maps (exactly zero in
+  cells whose code index agrees), and
+* the fraction of grid cells whose code index is the same for ``x_c`` and ``x_c'``,
+
+inside the mask, outside it and over the whole grid. The mask is brought to each grid as
+the **fraction of each cell that M covers** (area average), and that fraction weighs the
+cell (``1 - fraction`` outside), the same convention as the image metrics. Differences
+outside M are expected near the object (receptive fields are wider than a cell); far from
+it they mean the object changed the code of unrelated content.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from blindkit.evaluation.metrics import REGIONS, region_weights, weighted_mean
+from blindkit.models.vqvae2 import VQVAE2Encoding
+
+__all__ = ["LEVELS", "LeakageAccumulator", "grid_mask", "latent_leakage"]
+
+LEVELS: tuple[str, ...] = ("top", "bottom")
+
+
+def grid_mask(mask: Tensor, size: tuple[int, int] | torch.Size) -> Tensor:
+    """The fraction of each latent cell covered by ``mask``: ``(B, 1, h, w)`` in ``[0, 1]``."""
+    return F.adaptive_avg_pool2d(mask.float().clamp(0, 1), (int(size[0]), int(size[1])))
+
+
+def _levels(enc: VQVAE2Encoding) -> dict[str, tuple[Tensor, Tensor]]:
+    return {
+        "top": (enc.quant_top, enc.indices_top),
+        "bottom": (enc.quant_bottom, enc.indices_bottom),
+    }
+
+
+def latent_leakage(
+    clean: VQVAE2Encoding, overlay: VQVAE2Encoding, mask: Tensor
+) -> dict[str, dict[str, dict[str, Tensor]]]:
+    """Per-image latent differences between ``x_c`` and ``x_c'``.
+
+    Args:
+        clean: the encoding of ``x_c`` (``VQVAE2.encode(x_c, update=False)``).
+        overlay: the encoding of ``x_c'``.
+        mask: ``(B, 1, H, W)`` the overlay mask at image resolution.
+
+    Returns:
+        ``{level: {region: {"abs_diff", "identical", "area"}}}``, each ``(B,)``; ``area`` is in
+        image pixels (cell weight times the cell's pixel count).
+    """
+    out: dict[str, dict[str, dict[str, Tensor]]] = {}
+    clean_levels, over_levels = _levels(clean), _levels(overlay)
+    for level in LEVELS:
+        q_c, i_c = clean_levels[level]
+        q_o, i_o = over_levels[level]
+        frac = grid_mask(mask, q_c.shape[-2:])
+        cell_pixels = (mask.shape[-2] / q_c.shape[-2]) * (mask.shape[-1] / q_c.shape[-1])
+        same = (i_c == i_o).unsqueeze(1)
+        # Zero wherever the code index agrees: the straight-through maps carry rounding noise.
+        diff = (q_o.detach().float() - q_c.detach().float()).abs() * (~same)
+        out[level] = {}
+        for region in REGIONS:
+            w = region_weights(frac, region)  # type: ignore[arg-type]
+            abs_diff, area = weighted_mean(diff, w)
+            identical, _ = weighted_mean(same.float(), w)
+            out[level][region] = {
+                "abs_diff": abs_diff,
+                "identical": identical,
+                "area": area * cell_pixels,
+            }
+    return out
+
+
+@dataclass
+class LeakageAccumulator:
+    """Averages :func:`latent_leakage` over images, skipping empty regions.
+
+    Args:
+        min_area: a region covering fewer image pixels than this is skipped for that image.
+    """
+
+    min_area: float = 1.0
+    _values: dict[str, list[float]] = field(default_factory=dict)
+    _scale: dict[str, list[float]] = field(default_factory=lambda: {lv: [] for lv in LEVELS})
+    skipped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REGIONS, 0))
+    n_images: int = 0
+
+    def update(self, clean: VQVAE2Encoding, overlay: VQVAE2Encoding, mask: Tensor) -> None:
+        """Add one batch."""
+        per_image = latent_leakage(clean, overlay, mask)
+        self.n_images += mask.shape[0]
+        for level in LEVELS:
+            for region in REGIONS:
+                fig = per_image[level][region]
+                keep = fig["area"] >= self.min_area
+                if level == LEVELS[0]:
+                    self.skipped[region] += int((~keep).sum())
+                for stat in ("abs_diff", "identical"):
+                    key = f"{stat}/{level}/{region}"
+                    self._values.setdefault(key, []).extend(fig[stat][keep].double().tolist())
+        for level, (q_c, _) in _levels(clean).items():
+            self._scale[level].extend(q_c.detach().float().abs().flatten(1).mean(1).tolist())
+
+    def _mean(self, key: str) -> float | None:
+        vals = self._values.get(key, [])
+        return math.fsum(vals) / len(vals) if vals else None
+
+    def summary(self) -> dict[str, object]:
+        """JSON-ready figures.
+
+        Returns:
+            ``{"latent_abs_diff": {level: {region: float|None}}, "identical_codes": {...},
+            "latent_abs_mean": {level: float|None}, "n_images": int, "skipped": {region: int}}``.
+            ``latent_abs_mean`` is the mean ``|e_c|``, the scale ``latent_abs_diff`` is read
+            against.
+        """
+
+        def table(stat: str) -> dict[str, dict[str, float | None]]:
+            return {lv: {r: self._mean(f"{stat}/{lv}/{r}") for r in REGIONS} for lv in LEVELS}
+
+        scale = {lv: (math.fsum(v) / len(v) if v else None) for lv, v in self._scale.items()}
+        return {
+            "latent_abs_diff": table("abs_diff"),
+            "identical_codes": table("identical"),
+            "latent_abs_mean": scale,
+            "n_images": self.n_images,
+            "skipped": dict(self.skipped),
+        }

@@ -1,0 +1,179 @@
+"""A linear probe on frozen latents: can anything linear tell ``e_c`` from ``e_c'``?
+
+The paper shows blindness by decoding. A user asking "is it *really* blind?" also wants to
+know whether the latent still carries the object in a form a downstream head could read.
+This probe trains logistic regression (in torch, full-batch L-BFGS with an L2 penalty) to
+label latents as clean (0) or overlaid (1), and reports its accuracy on held-out pairs with
+a Wilson confidence interval. 50% means the probe cannot tell the two apart (blind to a
+linear reader); 100% means the object is plainly in the latent.
+
+Pairs stay together: ``e_c`` and ``e_c'`` of one image are both in the training split or
+both in the held-out split, so the probe is never tested on the twin of a training sample.
+With identical latents each held-out pair gets one right and one wrong: exactly 50%.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from statistics import NormalDist
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+__all__ = ["ProbeResult", "probe_features", "train_linear_probe", "wilson_interval"]
+
+Pooling = Literal["mean-max", "flatten"]
+
+
+def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion.
+
+    Args:
+        successes: correct predictions.
+        n: trials (``> 0``).
+        confidence: two-sided confidence level.
+
+    Returns:
+        ``(low, high)`` in ``[0, 1]``.
+    """
+    if n <= 0 or not 0 <= successes <= n:
+        raise ValueError(f"need 0 <= successes <= n and n > 0, got {successes}/{n}")
+    z = NormalDist().inv_cdf(1 - (1 - confidence) / 2)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def probe_features(latent: Tensor, pooling: Pooling = "mean-max") -> Tensor:
+    """Features of ``(B, C, h, w)`` latents for the probe.
+
+    Args:
+        latent: the frozen latent ``e``.
+        pooling: ``"mean-max"``, per-channel spatial mean and max (``2C`` features,
+            position-invariant: an object anywhere shifts them); ``"flatten"``, the whole
+            latent (``C*h*w`` features, position-specific, needs many more pairs).
+    """
+    z = latent.detach().float().flatten(2)
+    if pooling == "mean-max":
+        return torch.cat([z.mean(2), z.amax(2)], 1)
+    if pooling == "flatten":
+        return z.flatten(1)
+    raise ValueError(f"pooling must be 'mean-max' or 'flatten', got {pooling!r}")
+
+
+@dataclass
+class ProbeResult:
+    """Held-out accuracy of the probe.
+
+    Attributes:
+        accuracy: correct / n_test on held-out latents (both arms of each held-out pair).
+        ci_low: lower end of the Wilson interval.
+        ci_high: upper end.
+        confidence: the interval's confidence level.
+        correct: correct held-out predictions.
+        n_test: held-out latents (2 per held-out pair).
+        n_train: training latents.
+        train_accuracy: accuracy on the training latents (a probe that cannot fit even
+            these says the features carry nothing linear).
+        features: the pooling of :func:`probe_features`.
+    """
+
+    accuracy: float
+    ci_low: float
+    ci_high: float
+    confidence: float
+    correct: int
+    n_test: int
+    n_train: int
+    train_accuracy: float
+    features: str
+
+    def as_dict(self) -> dict[str, float | int | str]:
+        """JSON-ready dict."""
+        return asdict(self)
+
+
+def _fit(x: Tensor, y: Tensor, l2: float, max_iter: int) -> tuple[Tensor, Tensor]:
+    w = torch.zeros(x.shape[1], dtype=x.dtype, requires_grad=True)
+    b = torch.zeros((), dtype=x.dtype, requires_grad=True)
+    opt = torch.optim.LBFGS(
+        [w, b], lr=1.0, max_iter=max_iter, line_search_fn="strong_wolfe", tolerance_grad=1e-9
+    )
+
+    def closure() -> Tensor:
+        opt.zero_grad()
+        loss = F.binary_cross_entropy_with_logits(x @ w + b, y) + l2 * w.pow(2).sum()
+        loss.backward()
+        return loss
+
+    with torch.enable_grad():
+        opt.step(closure)
+    return w.detach(), b.detach()
+
+
+def train_linear_probe(
+    clean: Tensor,
+    overlay: Tensor,
+    test_fraction: float = 0.3,
+    seed: int = 0,
+    l2: float = 1e-2,
+    max_iter: int = 200,
+    confidence: float = 0.95,
+    features: str = "mean-max",
+) -> ProbeResult:
+    """Train logistic regression to tell clean from overlaid latents; score held-out pairs.
+
+    Args:
+        clean: ``(N, F)`` features of ``e_c`` (row ``i`` pairs with ``overlay[i]``).
+        overlay: ``(N, F)`` features of ``e_c'``.
+        test_fraction: fraction of pairs held out (at least one pair).
+        seed: seed of the pair split.
+        l2: L2 penalty on the weights (features are standardised with training statistics).
+        max_iter: L-BFGS iterations.
+        confidence: level of the Wilson interval.
+        features: name of the features, recorded in the result.
+
+    Raises:
+        ValueError: fewer than 4 pairs, or shapes that do not pair up.
+    """
+    if clean.shape != overlay.shape or clean.ndim != 2:
+        raise ValueError(
+            f"clean and overlay features must both be (N, F), got {tuple(clean.shape)} and "
+            f"{tuple(overlay.shape)}"
+        )
+    n = clean.shape[0]
+    if n < 4:
+        raise ValueError(f"the probe needs at least 4 pairs, got {n}")
+    g = torch.Generator().manual_seed(seed)
+    perm = torch.randperm(n, generator=g)
+    n_test = min(n - 2, max(1, round(n * test_fraction)))
+    test_idx, train_idx = perm[:n_test], perm[n_test:]
+
+    def stack(idx: Tensor) -> tuple[Tensor, Tensor]:
+        x = torch.cat([clean[idx], overlay[idx]]).double()
+        y = torch.cat([torch.zeros(len(idx)), torch.ones(len(idx))]).double()
+        return x, y
+
+    x_tr, y_tr = stack(train_idx)
+    x_te, y_te = stack(test_idx)
+    mean, std = x_tr.mean(0), x_tr.std(0).clamp_min(1e-6)
+    x_tr, x_te = (x_tr - mean) / std, (x_te - mean) / std
+    w, b = _fit(x_tr, y_tr, l2, max_iter)
+    correct = int(((x_te @ w + b > 0).double() == y_te).sum())
+    train_acc = float(((x_tr @ w + b > 0).double() == y_tr).double().mean())
+    lo, hi = wilson_interval(correct, len(y_te), confidence)
+    return ProbeResult(
+        accuracy=correct / len(y_te),
+        ci_low=lo,
+        ci_high=hi,
+        confidence=confidence,
+        correct=correct,
+        n_test=len(y_te),
+        n_train=len(y_tr),
+        train_accuracy=train_acc,
+        features=features,
+    )

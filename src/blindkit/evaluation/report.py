@@ -1,0 +1,214 @@
+"""``report.md`` and the per-class PNG grids of ``blindkit evaluate``.
+
+The first table is laid out like the paper's Table IV: per class, one row per approach,
+mean L1, MSE and PSNR inside M, each approach marked *(Mask)* when it was given the mask
+and *(No Mask)* when not; the best figure of each column is bold. Tables outside M and over
+the whole image, latent leakage, the linear probe and codebook health follow.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from blindkit.tasks.base import make_grid, save_image_grid
+
+__all__ = ["GRID_COLUMNS", "render_report", "save_class_grid", "write_report"]
+
+#: What the columns of a class grid show, left to right.
+GRID_COLUMNS = (
+    "original x_c",
+    "overlaid x_c'",
+    "model D(E(x_c')), no mask",
+    "OpenCV Telea, given M",
+)
+#: Row order of the tables: mask-given baselines first, the evaluated model last (as the paper).
+ROW_ORDER = ("telea", "navier_stokes", "identity", "vqvae_baseline", "model")
+_REGION_TITLES = {
+    "inside": "Inside the overlaid region M (the paper's Table IV protocol)",
+    "outside": "Outside M (what each approach keeps of the rest of the image)",
+    "whole": "Whole image",
+}
+
+
+def save_class_grid(columns: Sequence[Tensor], path: str | Path, min_tile: int = 96) -> Path:
+    """Write one row per sample, one column per entry of ``columns`` (see :data:`GRID_COLUMNS`).
+
+    Args:
+        columns: ``(N, 3, H, W)`` tensors in ``[0, 1]``, the same N.
+        path: the PNG to write.
+        min_tile: small images are enlarged (nearest) so a tile is at least this wide.
+    """
+    n = columns[0].shape[0]
+    if any(c.shape[0] != n for c in columns):
+        raise ValueError(
+            f"grid columns hold different numbers of images: {[c.shape[0] for c in columns]}"
+        )
+    tiles = torch.stack([c.float().cpu() for c in columns], 1).flatten(0, 1)
+    scale = max(1, -(-min_tile // tiles.shape[-1]))
+    if scale > 1:
+        tiles = F.interpolate(tiles, scale_factor=scale, mode="nearest")
+    return save_image_grid(make_grid(tiles.clamp(0, 1), nrow=len(columns)), path)
+
+
+def _fmt(v: float | None, digits: int = 3) -> str:
+    return "n/a" if v is None else f"{v:.{digits}f}"
+
+
+def _label(methods: dict[str, Any], key: str) -> str:
+    m = methods[key]
+    return f"{m['label']} *({'Mask' if m['uses_mask'] else 'No Mask'})*"
+
+
+def _ordered(methods: dict[str, Any]) -> list[str]:
+    known = [k for k in ROW_ORDER if k in methods]
+    return known + sorted(k for k in methods if k not in ROW_ORDER)
+
+
+def _image_table(metrics: dict[str, Any], region: str) -> list[str]:
+    methods = metrics["methods"]
+    lines = [
+        "| Class | Approach | L1 ↓ | MSE ↓ | PSNR (dB) ↑ | images | skipped |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for cls, c in metrics["classes"].items():
+        rows = [(k, c["images"][k][region]) for k in _ordered(methods) if k in c["images"]]
+        best: dict[str, float] = {}
+        for name, pick in (("l1", min), ("mse", min), ("psnr", max)):
+            vals = [r[name] for _, r in rows if r[name] is not None]
+            if vals:
+                best[name] = pick(vals)
+        for i, (key, r) in enumerate(rows):
+            cells = []
+            for name, digits in (("l1", 3), ("mse", 4), ("psnr", 2)):
+                text = _fmt(r[name], digits)
+                cells.append(
+                    f"**{text}**" if r[name] is not None and r[name] == best.get(name) else text
+                )
+            label = _label(methods, key)
+            label = f"**{label}**" if key == "model" else label
+            lines.append(
+                f"| {cls if i == 0 else ''} | {label} | {' | '.join(cells)} | {r['n']} | {r['skipped']} |"
+            )
+    return lines
+
+
+def _leakage_tables(metrics: dict[str, Any]) -> list[str]:
+    methods = metrics["methods"]
+    lines = [
+        "Mean |e_c' − e_c| of the quantised maps and the fraction of identical codes, per level "
+        "(top grid H/8, bottom grid H/4), with M brought to each grid as the covered fraction "
+        "of each cell. A blind encoder has zero difference and all codes identical inside M.",
+        "",
+        "| Class | Network | level | abs diff in M | abs diff outside | identical in M | "
+        "identical outside | mean abs e_c |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for cls, c in metrics["classes"].items():
+        for key, leak in c["leakage"].items():
+            for level in ("top", "bottom"):
+                d, s = leak["latent_abs_diff"][level], leak["identical_codes"][level]
+                lines.append(
+                    f"| {cls} | {methods[key]['label']} | {level} | {_fmt(d['inside'], 4)} | "
+                    f"{_fmt(d['outside'], 4)} | {_fmt(s['inside'])} | {_fmt(s['outside'])} | "
+                    f"{_fmt(leak['latent_abs_mean'][level], 4)} |"
+                )
+    lines += [
+        "",
+        "### Linear probe: can a linear classifier tell e_c from e_c'?",
+        "",
+        "Logistic regression on frozen latents, held-out pairs; 50% means it cannot (blind to a "
+        "linear reader), 100% means the object is plainly in the latent.",
+        "",
+        "| Class | Network | held-out accuracy | CI | held-out / train latents | train accuracy "
+        "| features | reading |",
+        "|---|---|---:|---|---:|---:|---|---|",
+    ]
+    for cls, c in metrics["classes"].items():
+        for key, leak in c["leakage"].items():
+            p = leak["probe"]
+            if p["accuracy"] is None:
+                lines.append(f"| {cls} | {methods[key]['label']} | n/a | | | | | {p['note']} |")
+                continue
+            reading = (
+                "cannot tell them apart (CI holds 50%)"
+                if p["ci_low"] <= 0.5 <= p["ci_high"]
+                else ("tells them apart" if p["ci_low"] > 0.5 else "below chance")
+            )
+            lines.append(
+                f"| {cls} | {methods[key]['label']} | {100 * p['accuracy']:.1f}% | "
+                f"{100 * p['ci_low']:.1f}–{100 * p['ci_high']:.1f}% "
+                f"({100 * p['confidence']:.0f}% Wilson) | {p['n_test']} / {p['n_train']} | "
+                f"{100 * p['train_accuracy']:.1f}% | {p['features']} | {reading} |"
+            )
+    return lines
+
+
+def _codebook_table(metrics: dict[str, Any]) -> list[str]:
+    lines = [
+        "| Network | level | codes | perplexity | usage | unused | dead (EMA) | only in x_c' |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for key, levels in metrics["codebook"].items():
+        for level, s in levels.items():
+            lines.append(
+                f"| {metrics['methods'][key]['label']} | {level} | {s['num_codes']} | "
+                f"{s['perplexity']:.1f} | {100 * s['usage']:.1f}% | {s['unused_codes']} | "
+                f"{s['dead_codes_ema']} | {s['codes_only_in_overlay']} |"
+            )
+    return lines
+
+
+def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = None) -> str:
+    """The Markdown text of ``report.md`` for a metrics dict."""
+    data = metrics["data"]
+    lines = [
+        "# Blindness report",
+        "",
+        f"- Checkpoint: `{metrics['checkpoint']}`",
+        f"- Non-blind baseline: `{metrics['baseline_checkpoint']}`"
+        if metrics["baseline_checkpoint"]
+        else "- Non-blind baseline: not given",
+        f"- Data: {data['source'].replace('_', ' ')} `{data['path']}`, {data['n_images']} images "
+        f"of {data['size'][0]}x{data['size'][1]} px, classes: {', '.join(metrics['classes'])}",
+        f"- Created {metrics['created']} on {metrics['machine']}",
+        f"- Images in [{metrics['data_range'][0]:g}, {metrics['data_range'][1]:g}]; PSNR uses peak "
+        f"{metrics['data_range'][1]:g} and is capped at {metrics['psnr_cap_db']:g} dB; each "
+        "figure is the mean over images of a per-image figure normalised by the region's area; "
+        f"images whose region covers < {metrics['min_mask_area']:g} px are skipped (counted).",
+        "",
+    ]
+    for cls, c in metrics["classes"].items():
+        s = c["summary"]
+        if s["model_minus_telea_psnr_db"] is not None:
+            verdict = "beats" if s["model_beats_telea"] else "does not beat"
+            lines.append(
+                f"**{cls}**: the model without a mask {verdict} Telea with the mask inside M: "
+                f"{s['psnr_inside_model']:.2f} dB vs {s['psnr_inside_telea']:.2f} dB "
+                f"({s['model_minus_telea_psnr_db']:+.2f} dB)."
+            )
+            lines.append("")
+    for region in ("inside", "outside", "whole"):
+        lines += [f"## {_REGION_TITLES[region]}", "", *_image_table(metrics, region), ""]
+    lines += ["## Latent leakage", "", *_leakage_tables(metrics), ""]
+    lines += ["## Codebook health", "", *_codebook_table(metrics), ""]
+    if grid_files:
+        lines += ["## Examples", "", "Columns: " + "; ".join(GRID_COLUMNS) + ".", ""]
+        for cls, path in grid_files.items():
+            lines += [f"![{cls}]({path.name})", ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(
+    metrics: dict[str, Any], path: str | Path, grid_files: dict[str, Path] | None = None
+) -> Path:
+    """Write :func:`render_report` to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(render_report(metrics, grid_files))
+    return path

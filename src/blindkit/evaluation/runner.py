@@ -1,0 +1,305 @@
+"""``evaluate``: how blind is a checkpoint, in figures to set beside the paper's Table IV.
+
+For every class of the evaluation images, and on the very same images for every row:
+
+* **image metrics** (:mod:`~blindkit.evaluation.metrics`) of each restoration of ``x_c``
+  from ``x_c'`` against ``x_c``, inside M (the paper's protocol), outside M and over the
+  whole image. Rows: the model, ``D(E(x_c'))`` *without* the mask; identity (``x_c'``);
+  OpenCV Telea and Navier-Stokes inpainting *given* the mask; and the non-blind VQ-VAE
+  (no mask) when its checkpoint is given;
+* **latent leakage** (:mod:`~blindkit.evaluation.leakage`) and a **linear probe**
+  (:mod:`~blindkit.evaluation.probe`) for each network;
+* **codebook health** (:mod:`~blindkit.evaluation.codebook`) over the whole set.
+
+The result is a dict following :data:`~blindkit.evaluation.schema.METRICS_SCHEMA`; with
+``out_dir`` it is also written as ``metrics.json`` next to ``report.md`` and one PNG grid
+per class.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from blindkit.checkpoint import load_vqvae
+from blindkit.evaluation.baselines import IdentityRestorer, OpenCVInpainter, Restorer
+from blindkit.evaluation.codebook import CodebookCounter
+from blindkit.evaluation.leakage import LeakageAccumulator
+from blindkit.evaluation.metrics import DATA_RANGE, PSNR_CAP_DB, RegionAccumulator, region_metrics
+from blindkit.evaluation.probe import Pooling, probe_features, train_linear_probe
+from blindkit.evaluation.report import save_class_grid, write_report
+from blindkit.evaluation.schema import METRICS_VERSION, validate
+from blindkit.evaluation.sources import (
+    EvalSource,
+    EvaluationError,
+    overlay_set_sources,
+    recipe_sources,
+)
+from blindkit.models.vqvae2 import VQVAE2
+
+__all__ = ["EvaluationError", "evaluate", "machine_description"]
+
+MODEL_KEY, BASELINE_KEY = "model", "vqvae_baseline"
+
+
+def machine_description(device: str | torch.device = "cpu") -> str:
+    """One line naming the machine the figures were measured on."""
+    cpu = platform.processor() or platform.machine()
+    dev = str(device)
+    if dev.startswith("cuda") and torch.cuda.is_available():
+        dev = f"{dev} ({torch.cuda.get_device_name(torch.device(dev))})"
+    return (
+        f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} CPU threads, "
+        f"torch {torch.__version__}, device {dev}"
+    )
+
+
+@dataclass
+class _ClassState:
+    """What is accumulated over the batches of one class."""
+
+    images: dict[str, RegionAccumulator]
+    leakage: dict[str, LeakageAccumulator]
+    features: dict[str, tuple[list[Tensor], list[Tensor]]]
+    grid: list[list[Tensor]] = field(default_factory=lambda: [[], [], [], []])
+    n_images: int = 0
+
+
+def _method_table(nets: dict[str, VQVAE2], restorers: list[Restorer]) -> dict[str, Any]:
+    labels = {MODEL_KEY: "Model", BASELINE_KEY: "Non-blind VQ-VAE"}
+    table: dict[str, Any] = {
+        k: {"label": labels[k], "uses_mask": False, "kind": "model"} for k in nets
+    }
+    for r in restorers:
+        table[r.key] = {"label": r.label, "uses_mask": r.uses_mask, "kind": "baseline"}
+    return table
+
+
+@torch.no_grad()
+def _run_class(
+    source: EvalSource,
+    nets: dict[str, VQVAE2],
+    restorers: list[Restorer],
+    counters: dict[str, CodebookCounter],
+    device: torch.device,
+    min_area: float,
+    pooling: Pooling,
+    grid_images: int,
+    progress: bool,
+) -> _ClassState:
+    from tqdm import tqdm
+
+    keys = [*nets, *(r.key for r in restorers)]
+    state = _ClassState(
+        images={k: RegionAccumulator(min_area) for k in keys},
+        leakage={k: LeakageAccumulator(min_area) for k in nets},
+        features={k: ([], []) for k in nets},
+    )
+    for x_c, x_o, m in tqdm(
+        source.batches(),
+        total=len(source) or None,
+        desc=f"evaluate {source.class_name}",
+        unit="batch",
+        disable=not progress,
+    ):
+        x_c, x_o, m = (t.to(device=device, dtype=torch.float32) for t in (x_c, x_o, m))
+        if x_c.shape[-1] % 8 or x_c.shape[-2] % 8:
+            raise EvaluationError(
+                f"class {source.class_name!r}: images are {tuple(x_c.shape[-2:])}; the VQ-VAE-2 "
+                "needs sides divisible by 8 (write the overlay set at such a size)"
+            )
+        outputs: dict[str, Tensor] = {}
+        for key, net in nets.items():
+            recon, enc_o = net(x_o, update=False)
+            enc_c = net.encode(x_c, update=False)
+            outputs[key] = recon.float().clamp(0, 1)
+            state.leakage[key].update(enc_c, enc_o, m)
+            counters[key].update(enc_c, enc_o)
+            state.features[key][0].append(probe_features(enc_c.latent(), pooling).cpu())
+            state.features[key][1].append(probe_features(enc_o.latent(), pooling).cpu())
+        for r in restorers:
+            outputs[r.key] = r(x_o, m)
+        for key, pred in outputs.items():
+            state.images[key].update(region_metrics(pred, x_c, m, DATA_RANGE))
+        have = sum(t.shape[0] for t in state.grid[0])
+        if have < grid_images:
+            take = grid_images - have
+            for col, t in enumerate((x_c, x_o, outputs[MODEL_KEY], outputs["telea"])):
+                state.grid[col].append(t[:take].cpu())
+        state.n_images += x_c.shape[0]
+    if state.n_images == 0:
+        raise EvaluationError(f"class {source.class_name!r} has no images to evaluate")
+    return state
+
+
+def _probe(state: _ClassState, key: str, pooling: Pooling, seed: int) -> dict[str, Any]:
+    clean = torch.cat(state.features[key][0])
+    over = torch.cat(state.features[key][1])
+    try:
+        res = train_linear_probe(clean, over, seed=seed, features=pooling)
+    except ValueError as exc:
+        return {
+            "accuracy": None,
+            "ci_low": None,
+            "ci_high": None,
+            "confidence": 0.95,
+            "correct": None,
+            "n_test": 0,
+            "n_train": 0,
+            "train_accuracy": None,
+            "features": pooling,
+            "note": f"probe not trained: {exc}",
+        }
+    return {**res.as_dict(), "note": None}
+
+
+def _summary(images: dict[str, Any]) -> dict[str, Any]:
+    model = images[MODEL_KEY]["inside"]["psnr"]
+    telea = images["telea"]["inside"]["psnr"]
+    diff = None if model is None or telea is None else model - telea
+    return {
+        "psnr_inside_model": model,
+        "psnr_inside_telea": telea,
+        "model_minus_telea_psnr_db": diff,
+        "model_beats_telea": None if diff is None else diff > 0,
+    }
+
+
+def evaluate(
+    ckpt: str | Path,
+    overlay_set: str | Path | None = None,
+    baseline_ckpt: str | Path | None = None,
+    out_dir: str | Path | None = None,
+    config: str | Path | None = None,
+    batch_size: int = 16,
+    device: str = "cpu",
+    max_images: int | None = None,
+    probe_pooling: Pooling = "mean-max",
+    probe_seed: int = 0,
+    inpaint_radius: float = 3.0,
+    min_mask_area: float = 1.0,
+    grid_images: int = 6,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Score the blindness of a checkpoint against mask-given inpainting.
+
+    Args:
+        ckpt: the checkpoint to evaluate (a ``BlindTask``, or any blindkit VQ task).
+        overlay_set: a fixed overlay set folder (``manifest.json`` + PNGs).
+        baseline_ckpt: optional non-blind ``VQVAETask`` checkpoint, scored on the same images.
+        out_dir: where to write ``metrics.json``, ``report.md`` and ``grid_<class>.png``;
+            ``None`` writes nothing.
+        config: a recipe whose ``data`` node's validation split is evaluated instead of an
+            overlay set (exactly one of ``overlay_set`` and ``config``).
+        batch_size: images per forward pass (overlay sets; a recipe keeps its own).
+        device: torch device for the networks.
+        max_images: evaluate at most this many images per class.
+        probe_pooling: latent features of the probe (see :func:`probe_features`).
+        probe_seed: seed of the probe's train / held-out split.
+        inpaint_radius: OpenCV inpainting radius in pixels.
+        min_mask_area: images whose region covers fewer pixels than this are skipped for
+            that region (and counted in ``skipped``).
+        grid_images: rows of each class's PNG grid.
+        progress: progress bars on stderr.
+
+    Returns:
+        The metrics dict (schema: :data:`~blindkit.evaluation.schema.METRICS_SCHEMA`).
+
+    Raises:
+        EvaluationError: bad inputs, naming the file, key or class.
+        blindkit.checkpoint.CheckpointError: an unreadable checkpoint.
+    """
+    if (overlay_set is None) == (config is None):
+        raise EvaluationError("give exactly one of overlay_set (a folder) and config (a recipe)")
+    dev = torch.device(device)
+    nets = {MODEL_KEY: load_vqvae(ckpt, map_location=dev)}
+    if baseline_ckpt is not None:
+        nets[BASELINE_KEY] = load_vqvae(baseline_ckpt, map_location=dev)
+    for net in nets.values():
+        net.to(dev).eval()
+    if overlay_set is not None:
+        sources, data_info = overlay_set_sources(overlay_set, batch_size, max_images)
+    else:
+        assert config is not None
+        sources, data_info = recipe_sources(config, max_images)
+    restorers: list[Restorer] = [
+        IdentityRestorer(),
+        OpenCVInpainter("telea", inpaint_radius),
+        OpenCVInpainter("navier_stokes", inpaint_radius),
+    ]
+    counters = {k: CodebookCounter(net) for k, net in nets.items()}
+    classes: dict[str, Any] = {}
+    grids: dict[str, list[list[Tensor]]] = {}
+    for source in sources:
+        st = _run_class(
+            source,
+            nets,
+            restorers,
+            counters,
+            dev,
+            min_mask_area,
+            probe_pooling,
+            grid_images,
+            progress,
+        )
+        images = {
+            k: {r: mm.as_dict() for r, mm in acc.means().items()} for k, acc in st.images.items()
+        }
+        classes[source.class_name] = {
+            "n_images": st.n_images,
+            "images": images,
+            "leakage": {
+                k: {**acc.summary(), "probe": _probe(st, k, probe_pooling, probe_seed)}
+                for k, acc in st.leakage.items()
+            },
+            "summary": _summary(images),
+        }
+        grids[source.class_name] = st.grid
+    metrics: dict[str, Any] = {
+        "blindkit_metrics": METRICS_VERSION,
+        "created": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+        "machine": machine_description(dev),
+        "checkpoint": str(ckpt),
+        "baseline_checkpoint": None if baseline_ckpt is None else str(baseline_ckpt),
+        "data": {**data_info, "n_images": sum(c["n_images"] for c in classes.values())},
+        "data_range": [0.0, DATA_RANGE],
+        "psnr_cap_db": PSNR_CAP_DB,
+        "min_mask_area": float(min_mask_area),
+        "methods": _method_table(nets, restorers),
+        "classes": classes,
+        "codebook": {k: c.summary() for k, c in counters.items()},
+    }
+    validate(metrics)
+    if out_dir is not None:
+        write_outputs(metrics, grids, out_dir)
+    return metrics
+
+
+def write_outputs(
+    metrics: dict[str, Any], grids: dict[str, list[list[Tensor]]], out_dir: str | Path
+) -> dict[str, Path]:
+    """Write ``metrics.json``, the per-class grids and ``report.md`` into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"metrics": out / "metrics.json"}
+    paths["metrics"].write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    grid_files: dict[str, Path] = {}
+    for name, cols in grids.items():
+        if cols[0]:
+            grid_files[name] = save_class_grid(
+                [torch.cat(c) for c in cols], out / f"grid_{_safe(name)}.png"
+            )
+    paths["report"] = write_report(metrics, out / "report.md", grid_files)
+    return paths
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name) or "class"

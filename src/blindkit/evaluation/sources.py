@@ -1,0 +1,142 @@
+"""Where evaluation images come from: a fixed overlay set, or a recipe's validation data.
+
+A fixed overlay set (``blindkit data overlay-set``, format in
+:mod:`blindkit.data.overlay_set`) is the protocol of the paper's Table IV: the same
+``(x_c, x_c', M)`` triples for every model, scored per class. A recipe's datamodule is the
+quick alternative (its ``val_dataloader``); its images are one class, named ``all``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from torch import Tensor
+from torch.utils.data import DataLoader, Subset
+
+__all__ = ["EvalSource", "EvaluationError", "overlay_set_sources", "recipe_sources"]
+
+RECIPE_CLASS = "all"
+
+
+class EvaluationError(ValueError):
+    """Evaluation inputs are unusable; the message names the file, key or class."""
+
+
+@dataclass
+class EvalSource:
+    """The images of one class.
+
+    Attributes:
+        class_name: the class the overlays show.
+        loader: yields dicts with ``image``, ``overlay``, ``overlay_mask`` batches.
+        max_images: stop after this many images (``None``: all).
+    """
+
+    class_name: str
+    loader: Any
+    max_images: int | None = None
+
+    def __len__(self) -> int:
+        """Batches :meth:`batches` will yield (for progress bars); 0 when unknown."""
+        try:
+            n = len(self.loader)
+        except TypeError:
+            return 0
+        size = getattr(self.loader, "batch_size", None)
+        if self.max_images is not None and size:
+            n = min(n, math.ceil(self.max_images / size))
+        return n
+
+    def batches(self) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
+        """``(x_c, x_c', M)`` batches, cut at ``max_images``."""
+        seen = 0
+        for batch in self.loader:
+            for key in ("image", "overlay", "overlay_mask"):
+                if key not in batch:
+                    raise EvaluationError(
+                        f"class {self.class_name!r}: batch has no {key!r}; got {sorted(batch)}"
+                    )
+            x_c, x_o, m = batch["image"], batch["overlay"], batch["overlay_mask"]
+            if self.max_images is not None:
+                take = self.max_images - seen
+                if take <= 0:
+                    return
+                x_c, x_o, m = x_c[:take], x_o[:take], m[:take]
+            seen += x_c.shape[0]
+            yield x_c, x_o, m
+
+
+def overlay_set_sources(
+    root: str | Path, batch_size: int = 16, max_images: int | None = None
+) -> tuple[list[EvalSource], dict[str, Any]]:
+    """One source per class of a fixed overlay set.
+
+    Returns:
+        ``(sources, info)`` with ``info = {"source", "path", "size"}``.
+
+    Raises:
+        EvaluationError: the folder is not an overlay set (the data module's own
+            ``OverlaySetError`` names the file).
+    """
+    from blindkit.data.overlay_set import OverlaySet
+
+    root = Path(root)
+    full = OverlaySet(root)
+    if not full.classes:
+        raise EvaluationError(f"overlay set {root} lists no classes in its manifest")
+    sources = []
+    for name in full.classes:
+        ds: Any = OverlaySet(root, class_name=name)
+        if max_images is not None:
+            ds = Subset(ds, range(min(max_images, len(ds))))
+        sources.append(EvalSource(name, DataLoader(ds, batch_size=batch_size, shuffle=False)))
+    size = [int(v) for v in full.manifest.get("size", [0, 0])]
+    return sources, {"source": "overlay_set", "path": str(root), "size": size}
+
+
+def recipe_sources(
+    config: str | Path, max_images: int | None = None
+) -> tuple[list[EvalSource], dict[str, Any]]:
+    """The validation data of a recipe's ``data`` node, as one class named ``all``.
+
+    Raises:
+        EvaluationError: the recipe has no ``data`` node or it cannot be built.
+    """
+    import lightning.pytorch as pl
+    from jsonargparse import ArgumentParser
+
+    from blindkit.recipe import RecipeError, load_recipe, validate_recipe
+    from blindkit.registry import load_plugins
+
+    load_plugins()
+    try:
+        cfg = load_recipe(config)
+        validate_recipe(cfg, source=str(config))
+    except RecipeError as exc:
+        raise EvaluationError(str(exc)) from None
+    node = cfg.get("data")
+    if not isinstance(node, dict):
+        raise EvaluationError(f"{config}: the recipe has no 'data' node to evaluate on")
+    parser = ArgumentParser(exit_on_error=False)
+    parser.add_argument("--data", type=pl.LightningDataModule)
+    try:
+        ns = parser.parse_object({"data": node})
+        init = (
+            parser.instantiate(ns)
+            if hasattr(parser, "instantiate")
+            else parser.instantiate_classes(ns)
+        )
+    except Exception as exc:
+        raise EvaluationError(f"{config}: cannot build 'data': {exc}") from exc
+    dm: pl.LightningDataModule = init.data
+    dm.prepare_data()
+    dm.setup("validate")
+    loader = dm.val_dataloader()
+    first = next(iter(loader))
+    size = [int(v) for v in first["image"].shape[-2:]] if "image" in first else [0, 0]
+    source = EvalSource(RECIPE_CLASS, loader, max_images)
+    return [source], {"source": "recipe", "path": str(config), "size": size}

@@ -1,0 +1,333 @@
+"""``blindkit data carpark``: render the car park's runs and pretraining split to disk.
+
+Layout of ``--out DIR``::
+
+    DIR/carpark.json                       what was written (options, runs, cameras, intrinsics)
+    DIR/<run>/<camera>/images/000123.png   frames (the number is the frame index of the run)
+    DIR/<run>/<camera>/poses.csv           frame,floor,x,y,z,qw,qx,qy,qz (world frame)
+    DIR/<run>/<camera>/instances.json      COCO instances of the cars (RLE)
+    DIR/pretrain/{clean,overlay,mask}/     Siamese pairs: the same view without and with cars,
+    DIR/pretrain/manifest.json             as a blindkit overlay set (blindkit.data.overlay_set)
+    DIR/pretrain/instances.json            COCO instances of the cars in pretrain/overlay/
+    DIR/preview.png                        with --preview: frames and masks per run
+
+The pretraining split uses its own days (``101, 102, ...``) and seeds, so its cars and light
+never appear in the evaluation runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import sys
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from blindkit.data.overlay_set import write_overlay_set
+from blindkit.downstream.pose import matrix_from_ypr
+from blindkit.sim.carpark.camera import DEFAULT_RIG, camera_batch, find_camera, world_poses
+from blindkit.sim.carpark.cars import derive_seed
+from blindkit.sim.carpark.export import CocoWriter, preview_grid, write_poses_csv, write_rgb
+from blindkit.sim.carpark.layout import CarparkLayout
+from blindkit.sim.carpark.render import CarparkRenderer
+from blindkit.sim.carpark.scene import RunSpec, SimError, run_scene
+from blindkit.sim.carpark.trajectory import TrajectoryConfig, drive
+
+__all__ = ["CarparkData", "main", "write_pretrain", "write_run"]
+
+MANIFEST = "carpark.json"
+
+
+@dataclass(frozen=True)
+class CarparkData:
+    """What a data set is made of (everything is recorded in ``carpark.json``).
+
+    Args:
+        size: image side in pixels (square images).
+        floors: storeys.
+        seed: base seed of the whole data set.
+        occupancy: mean bay occupancy.
+        churn: fraction of a day's cars that differ in each run.
+        floor_cues: colour-code the floors (off by default: structurally identical floors).
+        fog: fog density per metre.
+        spacing: metres between frames along the route.
+        map_yaw_deg: rotation of the world (map) frame against the building.
+        batch: views rendered per call.
+        device: render device.
+    """
+
+    size: int = 128
+    floors: int = 6
+    seed: int = 0
+    occupancy: float = 0.75
+    churn: float = 0.1
+    floor_cues: bool = False
+    fog: float = 0.0
+    spacing: float = 0.5
+    map_yaw_deg: float = 45.0
+    batch: int = 8
+    device: str = "cpu"
+
+    @property
+    def layout(self) -> CarparkLayout:
+        """The car park's layout."""
+        return CarparkLayout(floors=self.floors)
+
+
+def _noise_seed(*parts: int | str) -> int:
+    return derive_seed(*parts) & 0x7FFFFFFF
+
+
+def _update_manifest(out: Path, data: CarparkData, key: str, entry: dict[str, Any]) -> None:
+    path = out / MANIFEST
+    doc: dict[str, Any] = {}
+    if path.is_file():
+        try:
+            doc = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise SimError(f"{path}: not valid JSON ({exc}); remove it or choose a new --out") from exc
+    doc.setdefault("blindkit_carpark", 1)
+    doc.setdefault("runs", {})
+    old = doc.get("data")
+    if old is not None and old != asdict(data) and key != "pretrain":
+        doc.setdefault("notes", []).append(f"{key} written with other options: {asdict(data)}")
+    doc["data"] = asdict(data)
+    doc["layout"] = asdict(data.layout)
+    if key == "pretrain":
+        doc["pretrain"] = entry
+    else:
+        doc["runs"][key] = entry
+    path.write_text(json.dumps(doc, indent=1))
+
+
+def write_run(
+    out: str | Path,
+    data: CarparkData,
+    run: str,
+    cameras: Sequence[str] = ("left", "right", "centre"),
+    only_floors: Sequence[int] | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Render one run (all its frames, per camera) to ``out/<run>/<camera>/``.
+
+    Args:
+        out: the data folder.
+        data: how to render.
+        run: ``D<day>T<trial>``.
+        cameras: rig cameras to render.
+        only_floors: keep only the frames on these storeys (``None``: all).
+        progress: show a progress bar.
+
+    Returns:
+        The run's entry of ``carpark.json``.
+    """
+    spec = RunSpec.parse(run)
+    lay = data.layout
+    cams_def = [find_camera(c) for c in cameras]
+    scene = run_scene(lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog)
+    traj = drive(lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name))
+    frames = torch.arange(len(traj))
+    if only_floors is not None:
+        bad = [f for f in only_floors if not 0 <= f < lay.floors]
+        if bad:
+            raise SimError(f"--only-floors {bad} out of range 0..{lay.floors - 1}")
+        frames = frames[torch.isin(traj.level, torch.tensor(list(only_floors)))]
+    renderer = CarparkRenderer(scene, device=data.device)
+    entry: dict[str, Any] = {"day": spec.day, "trial": spec.trial, "cars": scene.num_cars, "cameras": {}}
+    for cam in cams_def:
+        folder = Path(out) / spec.name / cam.name
+        (folder / "images").mkdir(parents=True, exist_ok=True)
+        views = camera_batch(cam, traj.rotation, traj.position, traj.level, data.size).subset(frames)
+        pos, quat = world_poses(views, data.map_yaw_deg)
+        write_poses_csv(folder / "poses.csv", frames.tolist(), views.level, pos, quat)
+        coco = CocoWriter()
+        bar = tqdm(total=len(views), desc=f"{spec.name} {cam.name}", disable=not progress, file=sys.stderr)
+        for s in range(0, len(views), data.batch):
+            part = views.subset(slice(s, s + data.batch))
+            res = renderer.render(part, seed=_noise_seed(data.seed, spec.name, cam.name, s))
+            for i in range(len(part)):
+                fid = int(frames[s + i])
+                name = f"images/{fid:06d}.png"
+                write_rgb(folder / name, res.rgb[i])
+                coco.add(fid, name, res.instance[i], scene.car_uid)
+            bar.update(len(part))
+        bar.close()
+        coco.write(folder / "instances.json", f"blindkit car park {spec.name} {cam.name}")
+        entry["cameras"][cam.name] = {
+            "frames": len(views),
+            "hfov_deg": cam.hfov_deg,
+            "intrinsics": list(cam.intrinsics(data.size, data.size)),
+        }
+    _update_manifest(Path(out), data, spec.name, entry)
+    return entry
+
+
+def _pretrain_views(data: CarparkData, day: int, n: int, rng: random.Random) -> tuple[Any, list[int]]:
+    """Random views on ``day``: route poses moved sideways and turned, on random cameras."""
+    lay = data.layout
+    traj = drive(lay, TrajectoryConfig(spacing=0.25), derive_seed(data.seed, "pretrain-drive", day))
+    idx = torch.tensor([rng.randrange(len(traj)) for _ in range(n)])
+    yaw = torch.tensor([math.radians(rng.uniform(-25, 25)) for _ in range(n)])
+    side = torch.tensor([rng.uniform(-1.2, 1.2) for _ in range(n)])
+    turn = matrix_from_ypr(yaw, torch.zeros(n), torch.zeros(n))
+    rot = traj.rotation[idx] @ turn
+    pos = traj.position[idx] + side[:, None] * traj.rotation[idx][:, :, 1]
+    cam_ids = [rng.randrange(len(DEFAULT_RIG)) for _ in range(n)]
+    return (rot, pos, traj.level[idx]), cam_ids
+
+
+def write_pretrain(
+    out: str | Path, data: CarparkData, n: int, days: int = 4, progress: bool = True
+) -> Path:
+    """Render ``n`` Siamese pairs (the same view without and with cars) on ``days`` new days.
+
+    Half of the days have floor cues, so encoders see both painted and plain floors.
+
+    Returns:
+        The overlay-set folder ``out/pretrain``.
+    """
+    if n < 1 or days < 1:
+        raise SimError(f"--pretrain needs n >= 1 and days >= 1, got {n} and {days}")
+    root = Path(out) / "pretrain"
+    coco = CocoWriter()
+    rng = random.Random(derive_seed(data.seed, "pretrain"))
+    per_day = [n // days + (1 if d < n % days else 0) for d in range(days)]
+    bar = tqdm(total=n, desc="pretrain pairs", disable=not progress, file=sys.stderr)
+
+    def samples() -> Iterator[dict[str, Any]]:
+        sid = 0
+        for d, count in enumerate(per_day):
+            if count == 0:
+                continue
+            day = 101 + d
+            spec = RunSpec(day, 1)
+            scene = run_scene(data.layout, spec, data.seed, data.occupancy, data.churn, d % 2 == 1, data.fog)
+            renderer = CarparkRenderer(scene, device=data.device)
+            (rot, pos, lvl), cam_ids = _pretrain_views(data, day, count, rng)
+            for ci, cam in enumerate(DEFAULT_RIG):
+                sel = torch.tensor([i for i, c in enumerate(cam_ids) if c == ci], dtype=torch.long)
+                if len(sel) == 0:
+                    continue
+                views = camera_batch(cam, rot[sel], pos[sel], lvl[sel], data.size)
+                for s in range(0, len(views), data.batch):
+                    part = views.subset(slice(s, s + data.batch))
+                    seed = _noise_seed(data.seed, "pretrain", day, cam.name, s)
+                    full = renderer.render(part, cars=True, seed=seed)
+                    empty = renderer.render(part, cars=False, seed=seed)
+                    for i in range(len(part)):
+                        coco.add(sid, f"overlay/{sid:06d}.png", full.instance[i], scene.car_uid)
+                        sid += 1
+                        yield {
+                            "image": empty.rgb[i],
+                            "overlay": full.rgb[i],
+                            "overlay_mask": full.class_mask[i],
+                            "class_name": "car",
+                            "record": {"day": day, "camera": cam.name, "floor": int(part.level[i])},
+                        }
+                    bar.update(len(part))
+
+    meta = {"source": "blindkit.sim.carpark", "data": asdict(data), "days": list(range(101, 101 + days))}
+    write_overlay_set(root, samples(), meta, seed=data.seed, overwrite=True)
+    bar.close()
+    coco.write(root / "instances.json", "blindkit car park pretraining split (overlay images)")
+    _update_manifest(Path(out), data, "pretrain", {"pairs": n, "days": meta["days"]})
+    return root
+
+
+def write_preview(
+    path: Path, data: CarparkData, runs: Sequence[str], camera: str = "centre", per_run: int = 5
+) -> Path:
+    """A picture of ``per_run`` frames per run (spread over the floors) and their car masks."""
+    lay = data.layout
+    rows = []
+    cam = find_camera(camera)
+    for run in runs:
+        spec = RunSpec.parse(run)
+        scene = run_scene(lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog)
+        traj = drive(lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name))
+        pick = torch.linspace(len(traj) * 0.03, len(traj) * 0.9, per_run).long()
+        views = camera_batch(cam, traj.rotation, traj.position, traj.level, data.size).subset(pick)
+        res = CarparkRenderer(scene, device=data.device).render(views)
+        floors = ",".join(str(int(v)) for v in views.level)
+        rows.append((f"{spec.name} {camera}, floors {floors}", res.rgb, res.instance))
+    return preview_grid(rows, path)
+
+
+def _ints(text: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="blindkit data carpark", description=__doc__.split("\n")[0])
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--size", type=int, default=128, help="image side in pixels (default 128)")
+    p.add_argument("--floors", type=int, default=6, help="storeys (default 6)")
+    p.add_argument("--runs", default="D1T1,D1T2,D2T1", help="comma-separated D<day>T<trial> runs")
+    p.add_argument("--cameras", default="left,right,centre", help="rig cameras to render")
+    p.add_argument("--spacing", type=float, default=0.5, help="metres between frames")
+    p.add_argument("--only-floors", type=_ints, default=None, help="keep frames on these floors")
+    p.add_argument("--seed", type=int, default=0, help="base seed")
+    p.add_argument("--occupancy", type=float, default=0.75, help="mean bay occupancy")
+    p.add_argument("--churn", type=float, default=0.1, help="fraction of cars changed per run")
+    p.add_argument("--floor-cues", action="store_true", help="colour-code the floors")
+    p.add_argument("--fog", type=float, default=0.0, help="fog density per metre")
+    p.add_argument("--pretrain", type=int, default=0, metavar="N", help="also write N pretraining pairs")
+    p.add_argument("--pretrain-days", type=int, default=4, help="days of the pretraining split")
+    p.add_argument("--preview", action="store_true", help="write a preview picture")
+    p.add_argument("--preview-out", type=Path, default=None, help="preview path (DIR/preview.png)")
+    p.add_argument("--batch", type=int, default=8, help="views per render call")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="cpu", help="render device (cpu, cuda)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit data carpark``."""
+    args = _parser().parse_args(list(argv))
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    try:
+        runs = [r.strip() for r in args.runs.split(",") if r.strip()]
+        for r in runs:
+            RunSpec.parse(r)
+        if args.size < 8 or args.floors < 1 or args.spacing <= 0 or args.batch < 1:
+            raise SimError("--size must be >= 8, --floors >= 1, --spacing > 0 and --batch >= 1")
+        data = CarparkData(
+            size=args.size,
+            floors=args.floors,
+            seed=args.seed,
+            occupancy=args.occupancy,
+            churn=args.churn,
+            floor_cues=args.floor_cues,
+            fog=args.fog,
+            spacing=args.spacing,
+            batch=args.batch,
+            device=args.device,
+        )
+        cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
+        for c in cameras:
+            find_camera(c)
+        for r in runs:
+            write_run(args.out, data, r, cameras, args.only_floors, progress=not args.quiet)
+        if args.pretrain:
+            write_pretrain(args.out, data, args.pretrain, args.pretrain_days, progress=not args.quiet)
+        if args.preview:
+            path = args.preview_out or args.out / "preview.png"
+            write_preview(path, replace(data), runs or ["D1T1"], cameras[-1] if cameras else "centre")
+            print(f"preview: {path}")
+    except (SimError, ValueError) as exc:
+        print(f"blindkit data carpark: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}")
+    return 0

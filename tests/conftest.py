@@ -1,0 +1,31 @@
+"""Shared fixtures: tiny model sizes, seeded generators and the real-data tier."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+COCO128 = REPO.parent / "shared" / "data" / "coco128"
+
+# Two cores: keep intra-op threads bounded so parallel helpers and CI do not thrash.
+torch.set_num_threads(min(2, os.cpu_count() or 1))
+
+TINY_NET = dict(channels=32, res_blocks=1, res_channels=8, embed_dim=16, num_codes=32)
+
+
+@pytest.fixture
+def tiny_net_kwargs() -> dict[str, int]:
+    """Constructor arguments of a VQVAE2 small enough for CPU tests."""
+    return dict(TINY_NET)
+
+
+@pytest.fixture
+def coco128_root() -> Path:
+    """The real-data tier: ``../shared/data/coco128``, or a skip with the reason."""
+    if not (COCO128 / "annotations" / "instances_train2017.json").is_file():
+        pytest.skip(f"real-data tier: {COCO128} is absent (it lives beside the repository)")
+    return COCO128

@@ -1,0 +1,196 @@
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import pytest
+import torch
+
+from blindkit.checkpoint import load_vqvae
+from blindkit.cli import main as blindkit_main
+from blindkit.data.overlay_set import OverlaySet
+from blindkit.evaluation import METRICS_SCHEMA, EvaluationError, SchemaError, evaluate, validate
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def evaluated(
+    tiny_ckpts: dict[str, Path], tiny_overlay_set: Path, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("eval")
+    metrics = evaluate(
+        tiny_ckpts["blind"],
+        tiny_overlay_set,
+        baseline_ckpt=tiny_ckpts["vqvae"],
+        out_dir=out,
+        batch_size=4,
+        progress=False,
+    )
+    return metrics, out
+
+
+def test_metrics_json_validates_against_the_schema(evaluated: tuple[dict[str, Any], Path]) -> None:
+    metrics, out = evaluated
+    on_disk = json.loads((out / "metrics.json").read_text())
+    validate(on_disk, METRICS_SCHEMA)
+    assert on_disk == json.loads(json.dumps(metrics))
+    assert set(on_disk["classes"]) == {"box", "disc"}
+    assert set(on_disk["methods"]) == {
+        "model",
+        "vqvae_baseline",
+        "identity",
+        "telea",
+        "navier_stokes",
+    }
+    assert {k for k, m in on_disk["methods"].items() if m["uses_mask"]} == {
+        "telea",
+        "navier_stokes",
+    }
+    assert on_disk["data_range"] == [0.0, 1.0]
+    assert set(on_disk["codebook"]) == {"model", "vqvae_baseline"}
+
+
+def test_empty_mask_is_skipped_and_figures_are_the_hand_computed_ones(
+    evaluated: tuple[dict[str, Any], Path], tiny_ckpts: dict[str, Path], tiny_overlay_set: Path
+) -> None:
+    metrics, _ = evaluated
+    disc = metrics["classes"]["disc"]
+    assert disc["n_images"] == 6
+    assert disc["images"]["model"]["inside"]["skipped"] == 1  # sample 0 has an empty mask
+    assert disc["images"]["model"]["inside"]["n"] == 5
+    assert disc["images"]["model"]["whole"]["n"] == 6
+    # Recompute the model's inside-M figures by hand from the files.
+    net = load_vqvae(tiny_ckpts["blind"])
+    ds = OverlaySet(tiny_overlay_set, class_name="disc")
+    l1s, psnrs = [], []
+    for item in ds:
+        m = item["overlay_mask"]
+        if m.sum() == 0:
+            continue
+        with torch.no_grad():
+            recon = net(item["overlay"][None], update=False)[0].clamp(0, 1)
+        err = (recon[0] - item["image"]).abs()
+        l1s.append(float((err * m).sum() / (m.sum() * 3)))
+        mse = float((err.pow(2) * m).sum() / (m.sum() * 3))
+        psnrs.append(10 * math.log10(1 / mse))
+    got = disc["images"]["model"]["inside"]
+    assert got["l1"] == pytest.approx(sum(l1s) / len(l1s), rel=1e-5)
+    assert got["psnr"] == pytest.approx(sum(psnrs) / len(psnrs), rel=1e-5)
+
+
+def test_baseline_rows_behave(evaluated: tuple[dict[str, Any], Path]) -> None:
+    metrics, _ = evaluated
+    for c in metrics["classes"].values():
+        ident, telea = c["images"]["identity"], c["images"]["telea"]
+        assert ident["outside"]["psnr"] >= 50  # x_c' equals x_c outside M (PNG rounding aside)
+        assert telea["inside"]["mse"] < ident["inside"]["mse"]  # inpainting used the mask
+        s = c["summary"]
+        assert s["model_minus_telea_psnr_db"] == pytest.approx(
+            s["psnr_inside_model"] - s["psnr_inside_telea"]
+        )
+        for key in ("model", "vqvae_baseline"):
+            probe = c["leakage"][key]["probe"]
+            assert probe["n_test"] == 4 and probe["n_train"] == 8  # 6 pairs: 2 held out
+
+
+def test_report_and_grids(evaluated: tuple[dict[str, Any], Path]) -> None:
+    _, out = evaluated
+    report = (out / "report.md").read_text()
+    assert "| Class | Approach | L1 ↓ | MSE ↓ | PSNR (dB) ↑ |" in report
+    assert "OpenCV Telea *(Mask)*" in report and "**Model *(No Mask)*" in report
+    assert "Linear probe" in report and "Codebook health" in report
+    for cls in ("box", "disc"):
+        assert f"grid_{cls}.png" in report
+        img = cv2.imread(str(out / f"grid_{cls}.png"))
+        assert img is not None
+        # 4 columns of 96 px tiles (32 px upscaled x3) with 2 px padding; box has 6 rows.
+        assert img.shape[1] == 4 * (96 + 2) + 2
+    assert cv2.imread(str(out / "grid_box.png")).shape[0] == 6 * (96 + 2) + 2
+
+
+def test_schema_validator_rejects_what_it_should(evaluated: tuple[dict[str, Any], Path]) -> None:
+    metrics, _ = evaluated
+    broken = copy.deepcopy(metrics)
+    del broken["classes"]["box"]["images"]["telea"]["inside"]["psnr"]
+    with pytest.raises(
+        SchemaError, match=r"\$\.classes\.box\.images\.telea\.inside: missing required key 'psnr'"
+    ):
+        validate(broken)
+    broken = copy.deepcopy(metrics)
+    broken["classes"]["box"]["leakage"]["model"]["probe"]["accuracy"] = 1.5
+    with pytest.raises(SchemaError, match="above the maximum"):
+        validate(broken)
+    broken = copy.deepcopy(metrics)
+    broken["classes"]["box"]["images"]["model"]["whole"]["mse"] = float("nan")
+    with pytest.raises(SchemaError, match="not finite"):
+        validate(broken)
+    broken = copy.deepcopy(metrics)
+    broken["extra"] = 1
+    with pytest.raises(SchemaError, match="unexpected key 'extra'"):
+        validate(broken)
+    broken = copy.deepcopy(metrics)
+    broken["methods"]["telea"]["uses_mask"] = "yes"
+    with pytest.raises(SchemaError, match="expected boolean"):
+        validate(broken)
+
+
+def test_evaluate_cli_on_a_recipe(
+    tiny_ckpts: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    recipe = REPO / "recipes" / "experiments" / "tiny_blind.yaml"
+    rc = blindkit_main(
+        [
+            "evaluate",
+            "--ckpt",
+            str(tiny_ckpts["blind"]),
+            "--config",
+            str(recipe),
+            "--out",
+            str(tmp_path),
+            "--max-images",
+            "6",
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    assert "PSNR inside M" in capsys.readouterr().out
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    validate(metrics)
+    assert metrics["data"]["source"] == "recipe" and metrics["data"]["n_images"] == 6
+    assert metrics["baseline_checkpoint"] is None and "vqvae_baseline" not in metrics["methods"]
+
+
+def test_evaluate_errors_name_the_input(
+    tiny_ckpts: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rc = blindkit_main(
+        [
+            "evaluate",
+            "--ckpt",
+            str(tiny_ckpts["blind"]),
+            "--overlay-set",
+            str(tmp_path / "no_set"),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    assert rc == 2 and "no_set" in capsys.readouterr().err
+    rc = blindkit_main(
+        [
+            "evaluate",
+            "--ckpt",
+            str(tmp_path / "gone.ckpt"),
+            "--overlay-set",
+            str(tmp_path),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    assert rc == 2 and "gone.ckpt" in capsys.readouterr().err
+    with pytest.raises(EvaluationError, match="exactly one"):
+        evaluate(tiny_ckpts["blind"])
