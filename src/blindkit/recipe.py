@@ -5,6 +5,15 @@ A recipe is a LightningCLI config (``trainer``, ``model``, ``data``, ...) plus a
 (``class_path: blind``) or a full import path. Recipes shipped with the package are
 addressable by name (``--config quickstart``); see :func:`list_recipes`.
 
+A recipe may list other recipes under ``compose:`` (names of shipped recipes, or paths
+relative to the recipe's own folder); they are merged in order, then the recipe itself on
+top, exactly as ``--config A --config B --config recipe`` would (later ones win)::
+
+    blindkit_recipe: 1
+    compose: [model/blind_cpu, data/coco_person, trainer/cpu]
+    model:
+      init_args: {omega: 2.0}
+
 YAML is read only with ``yaml.safe_load``.
 """
 
@@ -34,6 +43,7 @@ __all__ = [
 
 RECIPE_VERSION = 1
 VERSION_KEY = "blindkit_recipe"
+COMPOSE_KEY = "compose"
 TOP_LEVEL_KEYS = (
     "seed_everything",
     "trainer",
@@ -95,11 +105,14 @@ def find_recipe(name_or_path: str | Path) -> Path:
     raise RecipeError(f"no recipe file or shipped recipe named {name_or_path!r}{hint}")
 
 
-def load_recipe(name_or_path: str | Path) -> dict[str, Any]:
+def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
     """Read a recipe with ``yaml.safe_load``, check its version, resolve short names.
 
+    The recipes it names under ``compose:`` are loaded first and merged in order, with the
+    recipe itself on top.
+
     Returns:
-        The config dict without the version key.
+        The config dict without the version and ``compose`` keys.
     """
     path = find_recipe(name_or_path)
     try:
@@ -116,7 +129,28 @@ def load_recipe(name_or_path: str | Path) -> dict[str, Any]:
             f"{path}: {VERSION_KEY}: {version!r} is not supported; this blindkit reads version "
             f"{RECIPE_VERSION}"
         )
-    return resolve_short_names(data)
+    parts = data.pop(COMPOSE_KEY, None)
+    if parts is None:
+        return resolve_short_names(data)
+    if isinstance(parts, str):
+        parts = [parts]
+    if not isinstance(parts, list) or not all(isinstance(p, str) for p in parts):
+        raise RecipeError(f"{path}: {COMPOSE_KEY}: must be a list of recipe names or paths")
+    chain = (*_chain, path.resolve())
+    base: dict[str, Any] = {}
+    for part in parts:
+        local = path.parent / part
+        local_yaml = path.parent / f"{part}.yaml"
+        target = local if local.is_file() else local_yaml if local_yaml.is_file() else None
+        try:
+            found = target or find_recipe(part)
+        except RecipeError as exc:
+            raise RecipeError(f"{path}: {COMPOSE_KEY}: {exc}") from None
+        if found.resolve() in chain:
+            cycle = " -> ".join(str(p) for p in (*chain, found.resolve()))
+            raise RecipeError(f"{path}: {COMPOSE_KEY}: recipes include each other: {cycle}")
+        base = merge(base, load_recipe(found, chain))
+    return merge(base, resolve_short_names(data))
 
 
 def resolve_short_names(node: Any) -> Any:

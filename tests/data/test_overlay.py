@@ -188,3 +188,13 @@ def test_same_result_on_cuda() -> None:
     gpu = Overlay(seed=5)(x.cuda(), bank[0].cuda(), bank[1].cuda())
     assert torch.allclose(cpu.overlay, gpu.overlay.cpu(), atol=1e-4)
     assert (cpu.mask != gpu.mask.cpu()).float().mean() < 1e-3
+
+
+def test_backgrounds_without_objects_stay_clean() -> None:
+    ov = Overlay(k_min=0, k_max=1, seed=0, feather=1.0, brightness=0.2)
+    x, bank = _bg(16), _bank()
+    out = ov(x, *bank)
+    empty = out.params.index[:, 0] < 0
+    assert empty.any() and (~empty).any()
+    assert torch.equal(out.overlay[empty], x[empty]) and out.mask[empty].sum() == 0
+    assert (out.boxes[empty] == -1).all()

@@ -214,8 +214,9 @@ class PoseDataModule(pl.LightningDataModule):
     def train_dataloader(self) -> DataLoader[dict[str, Any]]:
         return self._loader(self.train_set, True, "training")
 
-    def val_dataloader(self) -> DataLoader[dict[str, Any]]:
-        return self._loader(self.val_set, False, "validation")
+    def val_dataloader(self) -> DataLoader[dict[str, Any]] | list[DataLoader[dict[str, Any]]]:
+        # No validation sequences: an empty list, which Lightning reads as "no validation".
+        return [] if self.val_set is None else self._loader(self.val_set, False, "validation")
 
     def test_dataloader(self) -> DataLoader[dict[str, Any]]:
         return self._loader(self.test_set, False, "test")

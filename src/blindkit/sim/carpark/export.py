@@ -67,10 +67,14 @@ class CocoWriter:
         self.annotations: list[dict[str, Any]] = []
         self.min_area = min_area
 
+    def add_image(self, image_id: int, file_name: str, height: int, width: int) -> None:
+        """Add an image entry without annotations (a car-free background)."""
+        self.images.append({"id": image_id, "file_name": file_name, "height": height, "width": width})
+
     def add(self, image_id: int, file_name: str, instance: Tensor, track: dict[int, int]) -> None:
         """Add one image and the cars of its ``(H, W)`` instance-id map."""
         h, w = instance.shape
-        self.images.append({"id": image_id, "file_name": file_name, "height": h, "width": w})
+        self.add_image(image_id, file_name, h, w)
         ids = torch.unique(instance)
         ids = ids[ids > 0]
         if len(ids) == 0:

@@ -8,7 +8,8 @@ Layout of ``--out DIR``::
     DIR/<run>/<camera>/instances.json      COCO instances of the cars (RLE)
     DIR/pretrain/{clean,overlay,mask}/     Siamese pairs: the same view without and with cars,
     DIR/pretrain/manifest.json             as a blindkit overlay set (blindkit.data.overlay_set)
-    DIR/pretrain/instances.json            COCO instances of the cars in pretrain/overlay/
+    DIR/pretrain/instances.json            COCO: the cars of pretrain/overlay/ and, without
+                                           annotations, the car-free pretrain/clean/ views
     DIR/preview.png                        with --preview: frames and masks per run
 
 The pretraining split uses its own days (``101, 102, ...``) and seeds, so its cars and light
@@ -236,6 +237,9 @@ def write_pretrain(
     meta = {"source": "blindkit.sim.carpark", "data": asdict(data), "days": list(range(101, 101 + days))}
     write_overlay_set(root, samples(), meta, seed=data.seed, overwrite=True)
     bar.close()
+    # The car-free views are COCO images without annotations: Z_c for CocoInstances.
+    for sid in range(n):
+        coco.add_image(n + sid, f"clean/{sid:06d}.png", data.size, data.size)
     coco.write(root / "instances.json", "blindkit car park pretraining split (overlay images)")
     _update_manifest(Path(out), data, "pretrain", {"pairs": n, "days": meta["days"]})
     return root

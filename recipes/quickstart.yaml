@@ -1,0 +1,52 @@
+blindkit_recipe: 1
+# The main job's recipe: a car-blind VQ-VAE-2 on the car-park simulator's pretraining split,
+# read back from its COCO instances like real data (cars cut out of the frames with cars,
+# pasted onto the car-free frames of clean/, natural frames with cars for L_r outside M).
+#
+#   blindkit experiment quickstart --out runs/quickstart   # renders the data, then runs this
+#   blindkit fit --config quickstart                       # this recipe alone, once the data exists
+#
+# Sized for a 2-core CPU: 64 px, bf16-mixed (several times faster than fp32 for convs on this
+# CPU), a 64-channel network, 1,200 steps of 16 backgrounds + 4 natural frames. The data paths
+# are those `blindkit experiment quickstart --out runs/quickstart` writes; the experiment passes
+# its own paths when --out differs. The non-blind baseline is this recipe with `--model vqvae`.
+seed_everything: 0
+trainer:
+  accelerator: cpu
+  devices: 1
+  precision: bf16-mixed
+  max_steps: 1200
+  logger: false
+  limit_val_batches: 2
+  check_val_every_n_epoch: 5
+  num_sanity_val_steps: 0
+  enable_model_summary: false
+model:
+  class_path: blind
+  init_args:
+    net:
+      class_path: vqvae2
+      init_args: {channels: 64, res_blocks: 2, res_channels: 32, embed_dim: 32, num_codes: 256}
+    grid_size: 0
+data:
+  class_path: blind-pairs
+  init_args:
+    sources:
+      - class_path: coco
+        init_args:
+          annotation_file: runs/quickstart/data/pretrain/instances.json
+          image_dir: runs/quickstart/data/pretrain
+          min_area: 64
+          min_visibility: 0.5
+          name: carpark
+      - class_path: image-folder
+        init_args: {root: runs/quickstart/data/pretrain/clean, name: carpark-clean}
+    class_set: {class_path: car}
+    overlay:
+      class_path: blindkit.data.overlay.Overlay
+      init_args: {k_min: 1, k_max: 2, scale: [0.25, 0.6], rotation: 5, translate: 0.8}
+    image_size: 64
+    batch_size: 16
+    natural_ratio: 0.25
+    held_out: {class_path: blindkit.data.source.HeldOutSplit, init_args: {fraction: 0.05}}
+    cutout_size: 64

@@ -1,0 +1,1 @@
+"""Whole experiment chains: data, training, evaluation and a report, one command each."""

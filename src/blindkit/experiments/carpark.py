@@ -1,0 +1,344 @@
+"""``blindkit experiment carpark``: the paper's car-park localisation (§IV-A, Tables I-III).
+
+The whole chain, from nothing:
+
+1. *Data* (``blindkit.sim.carpark``): three runs D1T1, D1T2, D2T1 and a pretraining split of
+   its own days. Cross-floor data (Table I) has structurally identical floors (no floor
+   cues) and the centre camera; cross-run data (Tables II, III) has all floors and the
+   three cameras, with colour-coded floors (otherwise the six identical storeys could not
+   be told apart from the structure, and 6-DoF z would be a guess).
+2. *Encoders*: a car-blind VQ-VAE-2 (:class:`~blindkit.tasks.BlindTask`) and a non-blind
+   one (:class:`~blindkit.tasks.VQVAETask`), trained identically (same network, steps,
+   batches and seed) on the pretraining split. Pairs come from the simulator: the same view
+   rendered without and with cars, so x_c and x_c' differ only by the class and M is exact.
+   The same split is also written as COCO instances for :class:`~blindkit.data.CocoInstances`.
+3. *Pose models*: :class:`~blindkit.downstream.PoseNetTask` (from scratch), and
+   :class:`~blindkit.downstream.PoseRegressionTask` heads on each frozen encoder, loaded
+   from its checkpoint.
+4. *Tables*: Table I (train floor 2 of D1T1, 2-D median error on floor 1 of each run and on
+   the training sequence); Tables II/III (train all floors of D1T2 per camera, 6-DoF median
+   error on D1T1 and D2T1). ``results.md``, ``results.json`` and per-floor trajectory plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, Dataset
+
+from blindkit.data.overlay_set import OverlaySet
+from blindkit.downstream import (
+    LatentFrames,
+    PoseFrames,
+    PoseHead,
+    PoseNetTask,
+    PoseRegressionTask,
+    ResNetBackbone,
+    pose_errors,
+)
+from blindkit.downstream.data import encode_dataset
+from blindkit.experiments.carpark_report import write_report
+from blindkit.models.vqvae2 import VQVAE2
+from blindkit.sim.carpark.writer import CarparkData, write_pretrain, write_preview, write_run
+from blindkit.tasks import BlindTask, VQVAETask
+
+__all__ = ["PRESETS", "Preset", "main", "run_experiment"]
+
+RUNS = ("D1T1", "D1T2", "D2T1")
+CAMERAS = ("left", "right", "centre")
+MODELS = ("posenet", "nonblind", "blind")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of one protocol (see :data:`PRESETS`)."""
+
+    name: str
+    size: int
+    floor_spacing: float
+    run_spacing: float
+    pretrain_pairs: int
+    pretrain_days: int
+    vq_channels: int
+    vq_res_channels: int
+    vq_embed_dim: int
+    vq_codes: int
+    vq_steps: int
+    vq_batch: int
+    head_channels: int
+    head_hidden: int
+    head_epochs_floor: int
+    head_epochs_run: int
+    posenet_widths: tuple[int, int, int, int]
+    posenet_hidden: int
+    posenet_epochs_floor: int
+    posenet_epochs_run: int
+    pose_batch: int
+    pose_lr: float
+    precision: str
+    accelerator: str
+    threads: int | None
+    floors: int = 6
+
+
+PRESETS: dict[str, Preset] = {
+    # A 2-core CPU in under 30 minutes: 64 px, a frame every metre, short trainings.
+    "small": Preset(
+        "small", 64, 0.5, 1.0, 2400, 4, 64, 32, 32, 256, 900, 16, 64, 256, 100, 40,
+        (16, 32, 64, 128), 256, 100, 25, 32, 3e-4, "bf16-mixed", "cpu", 1,
+    ),
+    # The full protocol for a GPU: 128 px, 2500-4000 frames per camera and run, the paper's
+    # 100 (Table I) and 500 (Tables II/III) epochs at lr 1e-4.
+    "paper": Preset(
+        "paper", 128, 0.1, 0.25, 40000, 12, 128, 32, 64, 512, 30000, 64, 128, 1024, 100, 500,
+        (64, 128, 256, 512), 2048, 100, 500, 64, 1e-4, "bf16-mixed", "auto", None,
+    ),
+    # A seconds-long run of every stage, for the tests.
+    "smoke": Preset(
+        "smoke", 32, 4.0, 6.0, 48, 2, 16, 8, 8, 32, 4, 8, 16, 32, 2, 2,
+        (8, 8, 16, 16), 32, 1, 1, 16, 1e-3, "32-true", "cpu", 1, floors=3,
+    ),
+}
+
+
+def _log(msg: str, t0: float) -> None:
+    print(f"[carpark {time.perf_counter() - t0:7.1f}s] {msg}", flush=True)
+
+
+def _trainer(p: Preset, **kw: Any) -> pl.Trainer:
+    return pl.Trainer(
+        accelerator=p.accelerator,
+        devices=1,
+        precision=p.precision,  # type: ignore[arg-type]
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        **kw,
+    )
+
+
+# --------------------------------------------------------------------------- data
+def make_data(out: Path, p: Preset, seed: int) -> dict[str, Path]:
+    """Render the cross-floor and cross-run runs and the pretraining split."""
+    base = CarparkData(size=p.size, floors=p.floors, seed=seed)
+    floor_data = replace(base, spacing=p.floor_spacing)
+    run_data = replace(base, spacing=p.run_spacing, floor_cues=True)
+    roots = {"floor": out / "data" / "crossfloor", "run": out / "data" / "crossrun", "pretrain": out / "data"}
+    for run in RUNS:
+        write_run(roots["floor"], floor_data, run, ["centre"], only_floors=[1, 2])
+        write_run(roots["run"], run_data, run, CAMERAS)
+    write_pretrain(roots["pretrain"], base, p.pretrain_pairs, p.pretrain_days)
+    write_preview(out / "preview.png", floor_data, RUNS)
+    return roots
+
+
+class _Pairs(Dataset[dict[str, Tensor]]):
+    """An overlay set held in memory as 8-bit tensors."""
+
+    def __init__(self, root: Path) -> None:
+        ds = OverlaySet(root)
+        items = [ds[i] for i in range(len(ds))]
+        self.x = {k: torch.stack([(it[k] * 255).round().byte() for it in items]) for k in ("image", "overlay", "overlay_mask")}  # type: ignore[literal-required]
+
+    def __len__(self) -> int:
+        return len(self.x["image"])
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        return {k: v[i].float() / 255 for k, v in self.x.items()}
+
+
+# --------------------------------------------------------------------------- encoders
+def train_encoder(blind: bool, pairs: Dataset[dict[str, Tensor]], p: Preset, seed: int, path: Path) -> Path:
+    """Train the car-blind (or non-blind) VQ-VAE-2 on the pairs; save a checkpoint."""
+    pl.seed_everything(seed, workers=True, verbose=False)
+    net = VQVAE2(channels=p.vq_channels, res_channels=p.vq_res_channels, embed_dim=p.vq_embed_dim, num_codes=p.vq_codes)
+    task = BlindTask(net=net, grid_size=0) if blind else VQVAETask(net=net, grid_size=0)
+    g = torch.Generator().manual_seed(seed)
+    loader = DataLoader(pairs, batch_size=p.vq_batch, shuffle=True, generator=g, drop_last=True)
+    trainer = _trainer(p, max_steps=p.vq_steps, limit_val_batches=0)
+    trainer.fit(task, loader)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    trainer.save_checkpoint(path)
+    return path
+
+
+# --------------------------------------------------------------------------- pose models
+def _fit(task: PoseRegressionTask, train: Dataset[Any], epochs: int, p: Preset, seed: int) -> PoseRegressionTask:
+    items = train.items if isinstance(train, LatentFrames) else train.poses  # type: ignore[attr-defined]
+    t = items["translation"]
+    task.set_translation_stats(t.mean(0), t.std(0))
+    g = torch.Generator().manual_seed(seed)
+    loader = DataLoader(train, batch_size=p.pose_batch, shuffle=True, generator=g, drop_last=len(train) > p.pose_batch)
+    _trainer(p, max_epochs=epochs, limit_val_batches=0).fit(task, loader)
+    return task.eval()
+
+
+def fit_posenet(train: PoseFrames, epochs: int, p: Preset, seed: int) -> PoseRegressionTask:
+    """PoseNet from scratch on the training frames."""
+    pl.seed_everything(seed, workers=True, verbose=False)
+    task = PoseNetTask(
+        ResNetBackbone(widths=p.posenet_widths), hidden=p.posenet_hidden, lr=p.pose_lr, lr_step=max(1, epochs // 3)
+    )
+    return _fit(task, train, epochs, p, seed)
+
+
+def fit_head(ckpt: Path, train: LatentFrames, epochs: int, p: Preset, seed: int) -> PoseRegressionTask:
+    """A pose head on the frozen encoder of ``ckpt``, trained on its cached latents."""
+    pl.seed_everything(seed, workers=True, verbose=False)
+    channels = int(train.latents.shape[1])
+    head = PoseHead(channels, channels=p.head_channels, hidden=p.head_hidden)
+    task = PoseRegressionTask(str(ckpt), head, lr=p.pose_lr, lr_step=max(1, epochs // 3))
+    return _fit(task, train, epochs, p, seed)
+
+
+@torch.no_grad()
+def predict(task: PoseRegressionTask, data: Dataset[Any], batch_size: int = 64) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """``(pred_t, pred_q, true_t, true_q, floor)`` over ``data`` (images or latents)."""
+    task.eval()
+    out: list[tuple[Tensor, ...]] = []
+    for b in DataLoader(data, batch_size=batch_size):
+        t, q = task.predict_pose(b)
+        out.append((t, q, b["translation"], b["quaternion"], b["floor"]))
+    pt, pq, tt, tq, fl = (torch.cat(x) for x in zip(*out, strict=True))
+    return pt, pq, tt, tq, fl
+
+
+# --------------------------------------------------------------------------- the chain
+def run_experiment(out: Path, p: Preset, seed: int = 0, reuse_data: bool = False) -> dict[str, Any]:
+    """Run every stage of the experiment and write the report; returns ``results.json``."""
+    t0 = time.perf_counter()
+    if p.threads:
+        torch.set_num_threads(p.threads)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    roots = {"floor": out / "data" / "crossfloor", "run": out / "data" / "crossrun", "pretrain": out / "data"}
+    if not (reuse_data and (out / "data" / "pretrain" / "manifest.json").is_file()):
+        _log("rendering data", t0)
+        make_data(out, p, seed)
+    timings["data"] = time.perf_counter() - t0
+    pairs = _Pairs(roots["pretrain"] / "pretrain")
+    ckpts = {}
+    for name, blind in (("blind", True), ("nonblind", False)):
+        _log(f"training the {name} VQ-VAE-2 ({p.vq_steps} steps)", t0)
+        s = time.perf_counter()
+        ckpts[name] = train_encoder(blind, pairs, p, seed, out / "encoders" / f"{name}.ckpt")
+        timings[f"encoder_{name}"] = time.perf_counter() - s
+    # Frames of every sequence, and their latents under each frozen encoder.
+    frames: dict[tuple[str, str, str], PoseFrames] = {}
+    for run in RUNS:
+        frames[("floor", run, "centre")] = PoseFrames(roots["floor"], f"{run}/centre")
+        for cam in CAMERAS:
+            frames[("run", run, cam)] = PoseFrames(roots["run"], f"{run}/{cam}")
+    latents: dict[str, dict[tuple[str, str, str], LatentFrames]] = {}
+    for name, ckpt in ckpts.items():
+        enc = PoseRegressionTask(str(ckpt), PoseHead(2 * p.vq_embed_dim)).encoder
+        latents[name] = {k: encode_dataset(v, enc) for k, v in frames.items()}
+    _log("latents cached; training the pose models", t0)
+    results: dict[str, Any] = {"table1": {}, "table2": {}, "table3": {}, "rotation": {}}
+    plots: dict[str, Any] = {}
+
+    def data_for(model: str, key: tuple[str, str, str]) -> Dataset[Any]:
+        return frames[key] if model == "posenet" else latents[model][key]
+
+    def floors_subset(ds: Dataset[Any], floor: int) -> Dataset[Any]:
+        fl = ds.items["floor"] if isinstance(ds, LatentFrames) else ds.poses["floor"]  # type: ignore[attr-defined]
+        idx = (fl == floor).nonzero().squeeze(1).tolist()
+        return torch.utils.data.Subset(ds, idx)
+
+    def train(model: str, ds: Dataset[Any], epochs_head: int, epochs_pn: int) -> PoseRegressionTask:
+        s = time.perf_counter()
+        if model == "posenet":
+            task = fit_posenet(ds, epochs_pn, p, seed)  # type: ignore[arg-type]
+        else:
+            task = fit_head(ckpts[model], ds, epochs_head, p, seed)  # type: ignore[arg-type]
+        timings[f"fit_{model}"] = timings.get(f"fit_{model}", 0.0) + time.perf_counter() - s
+        return task
+
+    # Table I: cross-floor.
+    for model in MODELS:
+        full = data_for(model, ("floor", "D1T1", "centre"))
+        train_ds = _materialise(floors_subset(full, 2))
+        task = train(model, train_ds, p.head_epochs_floor, p.posenet_epochs_floor)
+        row = {"training": pose_errors(*predict(task, train_ds)[:4]).summary()["median_t2d"]}
+        for run in RUNS:
+            pt, pq, tt, tq, _ = predict(task, floors_subset(data_for(model, ("floor", run, "centre")), 1))
+            row[run] = pose_errors(pt, pq, tt, tq).summary()["median_t2d"]
+            plots.setdefault(f"crossfloor_{run}_floor1", {"truth": tt, "pred": {}})["pred"][model] = pt
+        results["table1"][model] = row
+        _log(f"table I {model}: {json.dumps({k: round(v, 2) for k, v in row.items()})}", t0)
+    # Tables II and III: cross-run, per camera.
+    for model in MODELS:
+        for cam in CAMERAS:
+            task = train(model, data_for(model, ("run", "D1T2", cam)), p.head_epochs_run, p.posenet_epochs_run)
+            for table, run in (("table2", "D1T1"), ("table3", "D2T1")):
+                pt, pq, tt, tq, fl = predict(task, data_for(model, ("run", run, cam)))
+                summ = pose_errors(pt, pq, tt, tq).summary()
+                results[table].setdefault(model, {})[cam] = summ["median_t"]
+                results["rotation"].setdefault(model, {})[f"{run}/{cam}"] = summ["median_rot"]
+                if cam == "centre":
+                    for k in sorted(set(fl.tolist())):
+                        sel = fl == k
+                        entry = plots.setdefault(f"crossrun_{run}_centre_floor{k}", {"truth": tt[sel], "pred": {}})
+                        entry["pred"][model] = pt[sel]
+            _log(f"tables II/III {model} {cam}: D1T1 {results['table2'][model][cam]:.2f} m, D2T1 {results['table3'][model][cam]:.2f} m", t0)
+    timings["total"] = time.perf_counter() - t0
+    meta = {
+        "preset": asdict(p),
+        "seed": seed,
+        "timings_s": {k: round(v, 1) for k, v in timings.items()},
+        "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}, {torch.get_num_threads()} thread(s)",
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "frames": {f"{k[0]}/{k[1]}/{k[2]}": len(v) for k, v in frames.items()},
+    }
+    doc = write_report(out, results, plots, meta)
+    _log(f"done: {out / 'results.md'}", t0)
+    return doc
+
+
+def _materialise(ds: Dataset[Any]) -> Dataset[Any]:
+    """A :class:`torch.utils.data.Subset` of frames or latents as a stand-alone dataset."""
+    assert isinstance(ds, torch.utils.data.Subset)
+    base, idx = ds.dataset, torch.tensor(ds.indices, dtype=torch.long)
+    if isinstance(base, LatentFrames):
+        return LatentFrames(base.latents[idx], {k: v[idx] for k, v in base.items.items()})
+    assert isinstance(base, PoseFrames)
+    sub = PoseFrames.__new__(PoseFrames)
+    sub.__dict__.update(base.__dict__)
+    sub.poses = {k: v[idx] for k, v in base.poses.items()}
+    sub.files = [base.files[i] for i in idx.tolist()]
+    sub.images = [base.images[i] for i in idx.tolist()] if base.images is not None else None
+    return sub
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit experiment carpark``."""
+    ap = argparse.ArgumentParser(prog="blindkit experiment carpark", description=__doc__.split("\n")[0])
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="protocol size")
+    ap.add_argument("--out", type=Path, default=Path("runs/carpark"), help="output folder")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the data and of every training")
+    ap.add_argument("--reuse-data", action="store_true", help="keep data already rendered in --out")
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
+    args = ap.parse_args(list(argv))
+    preset = PRESETS[args.preset]
+    if args.threads is not None:
+        preset = replace(preset, threads=args.threads)
+    try:
+        doc = run_experiment(args.out, preset, args.seed, args.reuse_data)
+    except (ValueError, OSError) as exc:
+        print(f"blindkit experiment carpark: error: {exc}", file=sys.stderr)
+        return 2
+    print((args.out / "results.md").read_text())
+    return 0 if doc else 1

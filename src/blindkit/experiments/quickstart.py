@@ -1,0 +1,372 @@
+"""``blindkit experiment quickstart``: the main job, from nothing to a blindness report.
+
+The chain (each stage reuses what a previous run left in ``--out`` when it still fits):
+
+1. *Data* (:mod:`blindkit.sim.carpark`): a pretraining split of Siamese car-park views (the
+   same view rendered without and with parked cars) written as PNGs plus COCO instances of
+   the cars, and a held-out split rendered from another seed (other cars, light and lamps).
+2. *Training* through ``blindkit fit`` (the LightningCLI) with ``recipes/quickstart.yaml``:
+   the pretraining split is read back by :class:`~blindkit.data.CocoInstances` exactly as real
+   data (cars cut out of the frames with cars, pasted onto the car-free frames), a car-blind
+   :class:`~blindkit.tasks.BlindTask`, then the non-blind :class:`~blindkit.tasks.VQVAETask`
+   trained identically (the same recipe with ``--model vqvae``: network, steps, batches, seed).
+3. *Overlay set* (:func:`blindkit.data.overlay_set_cli.make_overlay_set`): fixed samples made
+   only from the held-out split, one pasted car each.
+4. *Evaluation* (:func:`blindkit.evaluation.evaluate`) against identity, Telea and
+   Navier-Stokes inpainting given the mask and the non-blind VQ-VAE, on the overlay set and on
+   the held-out rendered pairs; ``report.md``, ``metrics.json`` and grids in ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+
+from blindkit.experiments.quickstart_report import headline, write_quickstart_report
+
+__all__ = ["PRESETS", "Preset", "QuickstartError", "main", "run_quickstart"]
+
+RECIPE = "quickstart"
+
+
+class QuickstartError(RuntimeError):
+    """A stage of the quickstart failed; the message names the stage and where to look."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of one quickstart run.
+
+    Args:
+        name: the preset's name.
+        size: side of the rendered frames in pixels (the recipe's ``image_size`` must match or
+            be set in ``recipe``).
+        floors: storeys of the car park.
+        pretrain_pairs: Siamese views of the pretraining split.
+        pretrain_days: days (car layouts and light) of the pretraining split.
+        eval_pairs: rendered views of the held-out split.
+        overlay_set_n: samples of the fixed overlay set.
+        eval_batch: images per forward pass in evaluation.
+        recipe: a recipe fragment merged after ``recipes/quickstart.yaml`` (empty: the recipe
+            as shipped).
+    """
+
+    name: str
+    size: int
+    floors: int
+    pretrain_pairs: int
+    pretrain_days: int
+    eval_pairs: int
+    overlay_set_n: int
+    eval_batch: int = 32
+    recipe: dict[str, Any] = field(default_factory=dict)
+
+
+PRESETS: dict[str, Preset] = {
+    # About ten minutes on a 2-core CPU: 64 px, the recipe as shipped.
+    "default": Preset("default", 64, 3, 800, 4, 160, 200),
+    # Seconds: every stage with tiny sizes, for the tests.
+    "tiny": Preset(
+        "tiny",
+        32,
+        2,
+        24,
+        2,
+        16,
+        8,
+        eval_batch=8,
+        recipe={
+            "trainer": {
+                "max_steps": 4,
+                "limit_val_batches": 1,
+                "check_val_every_n_epoch": 1,
+                "enable_progress_bar": False,
+            },
+            "model": {
+                "class_path": "blind",
+                "init_args": {
+                    "net": {
+                        "class_path": "vqvae2",
+                        "init_args": {
+                            "channels": 16,
+                            "res_blocks": 1,
+                            "res_channels": 8,
+                            "embed_dim": 8,
+                            "num_codes": 16,
+                        },
+                    }
+                },
+            },
+            "data": {
+                "class_path": "blind-pairs",
+                "init_args": {"image_size": 32, "batch_size": 4, "cutout_size": 32},
+            },
+        },
+    ),
+}
+
+
+class _Log:
+    """``[quickstart  12.3s] message`` lines on stdout."""
+
+    def __init__(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def __call__(self, msg: str) -> None:
+        print(f"[quickstart {time.perf_counter() - self.t0:6.1f}s] {msg}", flush=True)
+
+
+# --------------------------------------------------------------------------- data
+def _split_ok(root: Path, data: Any, pairs: int) -> bool:
+    """Whether ``root`` holds a rendered pair split of exactly these options."""
+    doc_path = root / "carpark.json"
+    split = root / "pretrain"
+    if not (doc_path.is_file() and (split / "manifest.json").is_file()):
+        return False
+    if not (split / "instances.json").is_file():
+        return False
+    try:
+        doc = json.loads(doc_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return bool(doc.get("data") == asdict(data) and doc.get("pretrain", {}).get("pairs") == pairs)
+
+
+def make_data(out: Path, p: Preset, seed: int, force: bool, log: _Log) -> dict[str, Path]:
+    """Render (or reuse) the pretraining and held-out splits; returns their folders."""
+    from blindkit.sim.carpark.writer import CarparkData, write_pretrain
+
+    roots = {"train": out / "data" / "train", "heldout": out / "data" / "heldout"}
+    plan = [
+        ("train", CarparkData(size=p.size, floors=p.floors, seed=seed), p.pretrain_pairs),
+        ("heldout", CarparkData(size=p.size, floors=p.floors, seed=seed + 1000), p.eval_pairs),
+    ]
+    for key, data, n in plan:
+        root = roots[key]
+        if not force and _split_ok(root, data, n):
+            log(f"reusing the {key} split already rendered in {root} ({n} views)")
+            continue
+        log(f"rendering the {key} split: {n} car-park views at {p.size} px (seed {data.seed})")
+        if (root / "pretrain").exists():
+            shutil.rmtree(root / "pretrain")
+        write_pretrain(root, data, n, p.pretrain_days if key == "train" else 2, progress=True)
+    return {k: v / "pretrain" for k, v in roots.items()}
+
+
+def data_fragment(split: Path, min_area: float) -> dict[str, Any]:
+    """The recipe fragment whose ``data.sources`` read one rendered split as real data.
+
+    The COCO instances of the frames with cars give cut-outs and natural images; the car-free
+    twin frames (``clean/``) are the backgrounds.
+    """
+    return {
+        "data": {
+            "class_path": "blind-pairs",
+            "init_args": {
+                "sources": [
+                    {
+                        "class_path": "coco",
+                        "init_args": {
+                            "annotation_file": str(split / "instances.json"),
+                            "image_dir": str(split),
+                            "min_area": min_area,
+                            "min_visibility": 0.5,
+                            "name": "carpark",
+                        },
+                    },
+                    {
+                        "class_path": "image-folder",
+                        "init_args": {"root": str(split / "clean"), "name": "carpark-clean"},
+                    },
+                ]
+            },
+        }
+    }
+
+
+def _write_yaml(path: Path, doc: dict[str, Any], comment: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump({"blindkit_recipe": 1, **doc}, sort_keys=False)
+    path.write_text(f"# {comment}\n{text}")
+    return path
+
+
+# --------------------------------------------------------------------------- training
+def fit(name: str, configs: Sequence[Path], root: Path, extra: Sequence[str], log: _Log) -> Path:
+    """Run ``blindkit fit --config quickstart --config ...``; returns the checkpoint."""
+    from blindkit.cli import main as blindkit_main
+
+    if (root / "checkpoints").exists():
+        shutil.rmtree(root / "checkpoints")
+    argv = ["fit", "--config", RECIPE]
+    for c in configs:
+        argv += ["--config", str(c)]
+    argv += ["--trainer.default_root_dir", str(root), *extra]
+    log(f"training the {name} encoder: blindkit {' '.join(argv)}")
+    code = blindkit_main(argv)
+    ckpts = sorted((root / "checkpoints").glob("*.ckpt"), key=lambda q: q.stat().st_mtime)
+    if code != 0 or not ckpts:
+        raise QuickstartError(
+            f"training the {name} encoder failed (exit status {code}, checkpoints in "
+            f"{root / 'checkpoints'}: {len(ckpts)}); the lines above say why"
+        )
+    return ckpts[-1]
+
+
+# --------------------------------------------------------------------------- the chain
+def run_quickstart(
+    out: Path, p: Preset, seed: int = 0, force_data: bool = False, threads: int | None = 1
+) -> dict[str, Any]:
+    """Run every stage and write ``report.md``; returns the summary of ``quickstart.json``."""
+    from blindkit.data.datamodule import BlindDataModule
+    from blindkit.data.overlay_set import OverlaySet
+    from blindkit.data.overlay_set_cli import make_overlay_set
+    from blindkit.data.recipe_data import datamodule_from_recipes
+    from blindkit.data.source import HeldOutSplit
+    from blindkit.evaluation import evaluate
+    from blindkit.recipe import load_recipe
+
+    log = _Log()
+    if threads:
+        torch.set_num_threads(threads)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+
+    def stage(key: str, start: float) -> None:
+        timings[key] = round(time.perf_counter() - start, 1)
+
+    s = time.perf_counter()
+    splits = make_data(out, p, seed, force_data, log)
+    stage("data", s)
+    min_area = float(load_recipe(RECIPE)["data"]["init_args"]["sources"][0]["init_args"]["min_area"])
+    min_area = min_area * (p.size / 64) ** 2  # the recipe's value is for 64 px frames
+    configs = []
+    if p.recipe:
+        configs.append(_write_yaml(out / "recipe_preset.yaml", p.recipe, f"preset {p.name}"))
+    configs.append(
+        _write_yaml(
+            out / "recipe_data.yaml",
+            data_fragment(splits["train"], min_area),
+            "the pretraining split, written by blindkit experiment quickstart",
+        )
+    )
+    extra = ["--seed_everything", str(seed)]
+    ckpts: dict[str, Path] = {}
+    for name, model in (("blind", []), ("nonblind", ["--model", "vqvae"])):
+        s = time.perf_counter()
+        ckpts[name] = fit(name, configs, out / "train" / name, [*model, *extra], log)
+        stage(f"train_{name}", s)
+        log(f"{name} checkpoint: {ckpts[name]} ({timings[f'train_{name}']:.0f} s)")
+
+    s = time.perf_counter()
+    set_dir = out / "overlay_set"
+    held = _write_yaml(
+        out / "recipe_heldout.yaml",
+        data_fragment(splits["heldout"], min_area),
+        "the held-out split, written by blindkit experiment quickstart",
+    )
+    dm = datamodule_from_recipes([RECIPE, *map(str, configs[:-1]), str(held)])
+    if not isinstance(dm, BlindDataModule):
+        raise QuickstartError(f"the recipe's data is {type(dm).__name__}, not a BlindDataModule")
+    dm.held_out = HeldOutSplit(fraction=1.0)  # every image of the held-out split
+    if _set_ok(set_dir, p.overlay_set_n, seed):
+        log(f"reusing the overlay set in {set_dir}")
+    else:
+        log(f"writing a fixed overlay set of {p.overlay_set_n} held-out samples to {set_dir}")
+        make_overlay_set(dm, set_dir, p.overlay_set_n, seed, overwrite=True, progress=True)
+    stage("overlay_set", s)
+
+    s = time.perf_counter()
+    log("evaluating on the overlay set (pasted cars) against the baselines")
+    common = dict(baseline_ckpt=ckpts["nonblind"], batch_size=p.eval_batch, progress=True)
+    metrics = evaluate(ckpts["blind"], set_dir, out_dir=out, **common)  # type: ignore[arg-type]
+    log("evaluating on the held-out rendered pairs (cars rendered in the scene)")
+    rendered = evaluate(ckpts["blind"], splits["heldout"], out_dir=out / "rendered", **common)  # type: ignore[arg-type]
+    stage("evaluate", s)
+    timings["total"] = round(log.t0 and time.perf_counter() - log.t0, 1)
+    summary = {
+        "preset": {k: v for k, v in asdict(p).items() if k != "recipe"},
+        "seed": seed,
+        "threads": torch.get_num_threads(),
+        "timings_s": timings,
+        "checkpoints": {k: str(v) for k, v in ckpts.items()},
+        "configs": [str(c) for c in configs],
+        "overlay_set": str(set_dir),
+        "overlay_set_images": len(OverlaySet(set_dir)),
+        "headline": headline(metrics),
+        "rendered_headline": headline(rendered),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+    (out / "quickstart.json").write_text(json.dumps(summary, indent=2) + "\n")
+    write_quickstart_report(out, summary, metrics)
+    return summary
+
+
+def _set_ok(root: Path, n: int, seed: int) -> bool:
+    try:
+        manifest = json.loads((root / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return bool(manifest.get("seed") == seed and len(manifest.get("samples", [])) == n)
+
+
+def _print_headline(summary: dict[str, Any], out: Path) -> None:
+    for title, key in (
+        ("held-out overlay set (pasted cars)", "headline"),
+        ("held-out rendered pairs (cars in the scene)", "rendered_headline"),
+    ):
+        h = summary[key]
+        print(f"\ncar, {title}, {h['n_images']} images: PSNR inside M (dB)")
+        print(f"  blind VQ-VAE-2, no mask   {h['psnr_blind']:6.2f}")
+        print(f"  OpenCV Telea, given M     {h['psnr_telea']:6.2f}")
+        print(f"  non-blind VQ-VAE, no mask {h['psnr_nonblind']:6.2f}")
+        print(
+            f"  blind minus Telea         {h['blind_minus_telea']:+6.2f}  "
+            f"({'beats' if h['blind_beats_telea'] else 'does not beat'} Telea)"
+        )
+        print(
+            f"  probe accuracy (50% = blind): blind {h['probe_blind']}, non-blind "
+            f"{h['probe_nonblind']}"
+        )
+    print(f"\ntotal {summary['timings_s']['total']:.0f} s; report: {out / 'report.md'}")
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit experiment quickstart``."""
+    ap = argparse.ArgumentParser(
+        prog="blindkit experiment quickstart",
+        description="Render car-park data, train a car-blind encoder and a non-blind baseline "
+        "with recipes/quickstart.yaml, evaluate them against mask-given inpainting, write "
+        "OUT/report.md.",
+    )
+    ap.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="output folder")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="default", help="run size")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the data and the trainings")
+    ap.add_argument("--force-data", action="store_true", help="re-render data already in --out")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (1: on a shared 2-core CPU one thread was 5x faster than two; "
+        "0 keeps torch's default)",
+    )
+    args = ap.parse_args(list(argv))
+    try:
+        summary = run_quickstart(
+            args.out, PRESETS[args.preset], args.seed, args.force_data, args.threads or None
+        )
+    except (ValueError, OSError, QuickstartError) as exc:
+        print(f"blindkit experiment quickstart: error: {exc}", file=sys.stderr)
+        return 2
+    _print_headline(summary, args.out)
+    return 0

@@ -1,0 +1,234 @@
+"""Check a recipe without training: keys, types, paths and class names.
+
+:func:`check_recipe` runs, in order:
+
+1. the fast key pass of :func:`blindkit.recipe.validate_recipe` (misspelt keys, unknown
+   components, with "did you mean");
+2. the types, through the same LightningCLI parser as ``blindkit fit``
+   (:class:`~blindkit.cli.lightning.BlindkitCLI` built with ``run=False``, nothing
+   instantiated). A fragment without a ``model`` or ``data`` (``trainer/cpu``) has each of its
+   sections parsed on its own;
+3. the paths that must exist: init arguments named in :data:`PATH_ARGS` (relative paths are
+   taken from the working directory, as ``blindkit fit`` would) and ``ckpt_path``;
+4. the class set against the categories of every COCO source (its annotation file's
+   ``categories``), with the list of categories in the error.
+
+Every problem is a :class:`~blindkit.recipe.RecipeError` with one line naming the recipe and
+the dotted key.
+
+Example:
+    >>> from blindkit.recipe_check import check_recipe
+    >>> check_recipe(["experiments/tiny_blind"])
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import lightning.pytorch as pl
+import yaml
+from lightning.pytorch.cli import LightningArgumentParser
+
+from blindkit.recipe import RecipeError, _resolve_class, load_recipe, merge, validate_recipe
+
+__all__ = ["PATH_ARGS", "check_recipe"]
+
+#: Init arguments that name inputs which must exist: ``"file"`` or ``"dir"``. A string given
+#: to ``encoder`` is a checkpoint path (a module given as ``class_path`` is not checked).
+PATH_ARGS: dict[str, str] = {
+    "annotation_file": "file",
+    "image_dir": "dir",
+    "mask_dir": "dir",
+    "root": "dir",
+    "keys_file": "file",
+    "weights": "file",
+    "encoder": "file",
+}
+
+#: Keys of ``blindkit fit`` that are not parser arguments of ``BlindkitCLI(run=False)``.
+_SUBCOMMAND_KEYS = ("ckpt_path", "return_predictions")
+
+
+def _one_line(message: str) -> str:
+    from blindkit.cli.lightning import _one_line as cli_one_line
+
+    return cli_one_line(message)
+
+
+class _CheckParser(LightningArgumentParser):
+    """The CLI's parser, raising :class:`RecipeError` (one line) instead of exiting."""
+
+    def error(self, message: str, ex: Exception | None = None) -> Any:
+        raise RecipeError(_one_line(message))
+
+
+def _parse_with_cli(config: Mapping[str, Any]) -> None:
+    from blindkit.cli.lightning import BlindkitCLI
+
+    class _ParseOnly(BlindkitCLI):
+        def instantiate_classes(self) -> None:  # types checked by parsing; build nothing
+            return None
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "merged.yaml"
+        path.write_text(yaml.safe_dump(dict(config), sort_keys=False))
+        _ParseOnly(
+            args=["--config", str(path)],
+            run=False,
+            parser_class=_CheckParser,
+            save_config_callback=None,
+        )
+
+
+def _parse_sections(config: Mapping[str, Any]) -> None:
+    parser = _CheckParser(exit_on_error=False)
+    if "trainer" in config:
+        parser.add_lightning_class_args(pl.Trainer, "trainer")
+    if "model" in config:
+        parser.add_subclass_arguments(pl.LightningModule, "model", fail_untyped=False)
+    if "data" in config:
+        parser.add_subclass_arguments(pl.LightningDataModule, "data", fail_untyped=False)
+    if "seed_everything" in config:
+        parser.add_argument("--seed_everything", type=bool | int)
+    sections = {k: v for k, v in config.items() if k not in _SUBCOMMAND_KEYS}
+    if not sections:
+        return
+    try:
+        parser.parse_object(sections)
+    except RecipeError:
+        raise
+    except Exception as exc:  # jsonargparse raises several types; give one line
+        raise RecipeError(_one_line(str(exc))) from None
+
+
+def _nodes(node: Any, where: str) -> Iterator[tuple[str, Mapping[str, Any]]]:
+    """Every ``{class_path, init_args}`` node under ``node``, with its dotted key."""
+    if isinstance(node, Mapping):
+        if "class_path" in node:
+            yield where, node
+        for k, v in node.items():
+            yield from _nodes(v, f"{where}.{k}" if where else str(k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _nodes(v, f"{where}[{i}]")
+
+
+def _check_path(value: Any, kind: str, where: str, source: str) -> None:
+    if not isinstance(value, (str, os.PathLike)):
+        return
+    p = Path(value).expanduser()
+    ok = p.is_file() if kind == "file" else p.is_dir()
+    if not ok:
+        what = "file" if kind == "file" else "folder"
+        base = "" if p.is_absolute() else f" (relative to {Path.cwd()})"
+        found = " but is a folder" if kind == "file" and p.is_dir() else ""
+        found = found or (" but is a file" if kind == "dir" and p.is_file() else "")
+        raise RecipeError(f"{source}: {where}: {what} {str(value)!r} does not exist{base}{found}")
+
+
+def _check_paths(config: Mapping[str, Any], source: str) -> None:
+    ckpt = config.get("ckpt_path")
+    if ckpt:
+        _check_path(ckpt, "file", "ckpt_path", source)
+    for where, node in _nodes(config, ""):
+        init_args = node.get("init_args") or {}
+        if not isinstance(init_args, Mapping):
+            continue
+        for key, kind in PATH_ARGS.items():
+            if init_args.get(key) is not None:
+                _check_path(init_args[key], kind, f"{where}.init_args.{key}", source)
+
+
+def _build(node: Mapping[str, Any], where: str, source: str) -> Any:
+    cls = _resolve_class(str(node["class_path"]), where, source)
+    try:
+        return cls(**dict(node.get("init_args") or {}))
+    except Exception as exc:
+        raise RecipeError(f"{source}: {where}: {type(exc).__name__}: {exc}") from None
+
+
+def _check_class_names(config: Mapping[str, Any], source: str) -> None:
+    from blindkit.data.class_sets import ClassSet
+    from blindkit.data.coco import CocoInstances, load_coco_json
+    from blindkit.data.errors import ClassSetError, DataError
+    from blindkit.data.folders import ImageFolder
+
+    for where, node in _nodes(config, ""):
+        init_args = node.get("init_args") or {}
+        if not isinstance(init_args, Mapping):
+            continue
+        sources, cs_node = init_args.get("sources"), init_args.get("class_set")
+        if not isinstance(sources, list) or not isinstance(cs_node, Mapping):
+            continue
+        if "class_path" not in cs_node:
+            continue
+        class_set = _build(cs_node, f"{where}.init_args.class_set", source)
+        if not isinstance(class_set, ClassSet):
+            continue
+        found: list[str] = []
+        listings: list[str] = []
+        unchecked = False
+        for i, src in enumerate(sources):
+            if not isinstance(src, Mapping) or "class_path" not in src:
+                continue
+            key = f"{where}.init_args.sources[{i}]"
+            cls = _resolve_class(str(src["class_path"]), key, source)
+            if isinstance(cls, type) and issubclass(cls, ImageFolder):
+                continue
+            if not (isinstance(cls, type) and issubclass(cls, CocoInstances)):
+                unchecked = True
+                continue
+            ann = (src.get("init_args") or {}).get("annotation_file")
+            try:
+                data = load_coco_json(str(ann))
+            except DataError as exc:
+                raise RecipeError(f"{source}: {key}.init_args.annotation_file: {exc}") from None
+            cats = {
+                int(c["id"]): str(c["name"])
+                for c in data["categories"]
+                if isinstance(c, dict) and "id" in c and "name" in c
+            }
+            listings.append(f"{ann}: " + ", ".join(f"{n} ({k})" for k, n in sorted(cats.items())))
+            try:
+                found += list(class_set.resolve(cats, source=str(ann), strict=False).values())
+            except ClassSetError:
+                pass
+        if not listings or unchecked:
+            continue  # a class may live in a source whose classes are only known at setup
+        missing = class_set.missing(found)
+        if missing or not found:
+            names = ", ".join(map(repr, missing or class_set.names))
+            raise RecipeError(
+                f"{source}: {where}.init_args.class_set: class set {class_set.name!r}: {names} "
+                f"is not a category of the COCO sources; categories of {'; '.join(listings)}"
+            )
+
+
+def check_recipe(recipes: Sequence[str | os.PathLike[str]]) -> None:
+    """Check recipes merged in order (as ``--config A --config B``), without training.
+
+    Args:
+        recipes: recipe files or shipped recipe names.
+
+    Raises:
+        RecipeError: the first problem, one line naming the recipe and the key.
+    """
+    source = " + ".join(str(r) for r in recipes)
+    merged: dict[str, Any] = {}
+    for r in recipes:
+        merged = merge(merged, load_recipe(r))
+    validate_recipe(merged, source=source)
+    parseable = {k: v for k, v in merged.items() if k not in _SUBCOMMAND_KEYS}
+    try:
+        if "model" in merged and "data" in merged:
+            _parse_with_cli(parseable)
+        else:
+            _parse_sections(parseable)
+    except RecipeError as exc:
+        raise RecipeError(f"{source}: {exc}") from None
+    _check_paths(merged, source)
+    _check_class_names(merged, source)

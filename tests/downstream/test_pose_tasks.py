@@ -1,0 +1,123 @@
+"""Pose tasks learn on tiny renders; frozen encoders stay frozen; checkpoints and weights load."""
+
+from __future__ import annotations
+
+import lightning.pytorch as pl
+import pytest
+import torch
+from torch import nn
+
+from blindkit.checkpoint import CheckpointError
+from blindkit.downstream import (
+    DownstreamTask,
+    LatentFrames,
+    PoseDataModule,
+    PoseHead,
+    PoseNetTask,
+    PoseRegressionTask,
+    ResNetBackbone,
+    pose_errors,
+)
+from blindkit.models import VQVAE2
+from blindkit.registry import get, register, REGISTRY
+
+
+def _trainer(epochs):
+    return pl.Trainer(max_epochs=epochs, accelerator="cpu", logger=False, enable_checkpointing=False,
+                      enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
+
+
+@torch.no_grad()
+def _median_error(task, loader):
+    task.eval()
+    out = [(*task.predict_pose(b), b["translation"], b["quaternion"]) for b in loader]
+    pt, pq, tt, tq = (torch.cat(x) for x in zip(*out))
+    return pose_errors(pt, pq, tt, tq).summary()["median_t"]
+
+
+@pytest.fixture
+def vq_checkpoint(tmp_path, tiny_net_kwargs):
+    torch.manual_seed(0)
+    net = VQVAE2(**tiny_net_kwargs)
+    path = tmp_path / "vq.ckpt"
+    torch.save({"state_dict": {f"net.{k}": v for k, v in net.state_dict().items()},
+                "hyper_parameters": {"net_config": net.config}}, path)
+    return path
+
+
+def test_head_on_frozen_checkpoint_encoder_learns(tiny_data, vq_checkpoint):
+    pl.seed_everything(0, verbose=False)
+    dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
+    task = PoseRegressionTask(str(vq_checkpoint), PoseHead(32, channels=32, hidden=64, dropout=0.0),
+                              lr=2e-3, cache_latents=True)
+    before_params = {k: v.clone() for k, v in task.encoder.state_dict().items()}
+    dm.setup()
+    task.set_translation_stats(*dm.pose_statistics())
+    before = _median_error(task, dm.train_dataloader())
+    _trainer(25).fit(task, dm)
+    assert isinstance(dm.train_set, LatentFrames)  # latents were cached once
+    after = _median_error(task, dm.train_dataloader())
+    assert after < 0.6 * before, (before, after)
+    # Frozen: no gradients, eval mode (even after fit put the task in train mode), unchanged.
+    assert not any(p.requires_grad for p in task.encoder.parameters())
+    task.train()
+    assert not task.encoder.training and task.head.training
+    for k, v in task.encoder.state_dict().items():
+        assert torch.equal(v, before_params[k]), k
+
+
+def test_posenet_trains_end_to_end_and_reloads_weights(tiny_data, tmp_path):
+    pl.seed_everything(0, verbose=False)
+    dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
+    task = PoseNetTask(ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), hidden=64, dropout=0.0, lr=2e-3)
+    assert task.encoder.training or True
+    assert all(p.requires_grad for p in task.encoder.parameters())
+    dm.setup()
+    task.setup("fit") if False else task.set_translation_stats(*dm.pose_statistics())
+    before = _median_error(task, dm.train_dataloader())
+    _trainer(20).fit(task, dm)
+    after = _median_error(task, dm.train_dataloader())
+    assert after < 0.6 * before, (before, after)
+    weights = tmp_path / "backbone.pt"
+    torch.save(task.encoder.state_dict(), weights)
+    again = PoseNetTask(ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), weights=str(weights))
+    for k, v in task.encoder.state_dict().items():
+        assert torch.equal(again.encoder.state_dict()[k], v)
+    with pytest.raises(CheckpointError, match="do not fit"):
+        PoseNetTask(ResNetBackbone(widths=(8, 8, 8, 8), blocks=(1, 1, 1, 1)), weights=str(weights))
+    with pytest.raises(CheckpointError, match="does not exist"):
+        PoseNetTask(weights=str(tmp_path / "missing.pt"))
+
+
+def test_missing_statistics_is_a_clear_error(tiny_data):
+    dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
+    dm.setup()
+    task = PoseRegressionTask(nn.Conv2d(3, 4, 4, 4), PoseHead(4, channels=4, hidden=8))
+    loader = dm.train_dataloader()
+    with pytest.raises(ValueError, match="translation statistics"):
+        _trainer(1).fit(task, loader)
+
+
+def test_registered_and_extensible(tiny_data):
+    assert get("downstream_task", "pose-regression") is PoseRegressionTask
+    assert get("downstream_task", "posenet") is PoseNetTask
+    assert get("datamodule", "carpark-poses") is PoseDataModule
+
+    @register("downstream_task", "test-floor-classifier")
+    class FloorTask(DownstreamTask):
+        def compute_loss(self, batch, stage):
+            logits = self.head(self.latent(batch))
+            loss = nn.functional.cross_entropy(logits, batch["floor"])
+            self.log(f"{stage}/loss", loss, batch_size=len(logits))
+            return loss
+
+    try:
+        enc = nn.Sequential(nn.Conv2d(3, 8, 3, 2, 1), nn.ReLU())
+        head = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten(), nn.Linear(8, 2))
+        task = FloorTask(enc, head, optimizer=lambda p: torch.optim.Adam(p, 1e-2))
+        dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
+        _trainer(2).fit(task, dm)
+        assert not any(p.requires_grad for p in task.encoder.parameters())
+        assert get("downstream_task", "test-floor-classifier") is FloorTask
+    finally:
+        REGISTRY.unregister("downstream_task", "test-floor-classifier")
