@@ -1,13 +1,14 @@
 blindkit_recipe: 1
 # The main job's recipe: a car-blind VQ-VAE-2 on the car-park simulator's pretraining split,
-# read back from its COCO instances like real data (cars cut out of the frames with cars,
-# pasted onto the car-free frames of clean/, natural frames with cars for L_r outside M).
+# read back from its COCO file like real data: cars cut out of the frames with cars, pasted
+# onto the car-free frames (clean/, images without annotations in the same file); the frames
+# with cars also serve as natural images (L_r outside their car masks).
 #
 #   blindkit experiment quickstart --out runs/quickstart   # renders the data, then runs this
 #   blindkit fit --config quickstart                       # this recipe alone, once the data exists
 #
 # Sized for a 2-core CPU: 64 px, bf16-mixed (several times faster than fp32 for convs on this
-# CPU), a 64-channel network, 1,200 steps of 16 backgrounds + 4 natural frames. The data paths
+# CPU), a 64-channel network, 1,000 steps of 16 backgrounds + 4 natural frames. The data paths
 # are those `blindkit experiment quickstart --out runs/quickstart` writes; the experiment passes
 # its own paths when --out differs. The non-blind baseline is this recipe with `--model vqvae`.
 seed_everything: 0
@@ -15,7 +16,7 @@ trainer:
   accelerator: cpu
   devices: 1
   precision: bf16-mixed
-  max_steps: 1200
+  max_steps: 1000
   logger: false
   limit_val_batches: 2
   check_val_every_n_epoch: 5
@@ -34,13 +35,11 @@ data:
     sources:
       - class_path: coco
         init_args:
-          annotation_file: runs/quickstart/data/pretrain/instances.json
-          image_dir: runs/quickstart/data/pretrain
+          annotation_file: runs/quickstart/data/train/pretrain/instances.json
+          image_dir: runs/quickstart/data/train/pretrain
           min_area: 64
           min_visibility: 0.5
           name: carpark
-      - class_path: image-folder
-        init_args: {root: runs/quickstart/data/pretrain/clean, name: carpark-clean}
     class_set: {class_path: car}
     overlay:
       class_path: blindkit.data.overlay.Overlay

@@ -23,7 +23,9 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import os
+import sys
 import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -73,15 +75,21 @@ def _parse_with_cli(config: Mapping[str, Any]) -> None:
         def instantiate_classes(self) -> None:  # types checked by parsing; build nothing
             return None
 
+    saved = sys.argv
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "merged.yaml"
         path.write_text(yaml.safe_dump(dict(config), sort_keys=False))
-        _ParseOnly(
-            args=["--config", str(path)],
-            run=False,
-            parser_class=_CheckParser,
-            save_config_callback=None,
-        )
+        sys.argv = sys.argv[:1]  # the arguments are given explicitly
+        try:
+            _ParseOnly(
+                args=["--config", str(path)],
+                run=False,
+                parser_class=_CheckParser,
+                save_config_callback=None,
+                seed_everything_default=False,
+            )
+        finally:
+            sys.argv = saved
 
 
 def _parse_sections(config: Mapping[str, Any]) -> None:
@@ -92,8 +100,6 @@ def _parse_sections(config: Mapping[str, Any]) -> None:
         parser.add_subclass_arguments(pl.LightningModule, "model", fail_untyped=False)
     if "data" in config:
         parser.add_subclass_arguments(pl.LightningDataModule, "data", fail_untyped=False)
-    if "seed_everything" in config:
-        parser.add_argument("--seed_everything", type=bool | int)
     sections = {k: v for k, v in config.items() if k not in _SUBCOMMAND_KEYS}
     if not sections:
         return
@@ -222,7 +228,12 @@ def check_recipe(recipes: Sequence[str | os.PathLike[str]]) -> None:
     for r in recipes:
         merged = merge(merged, load_recipe(r))
     validate_recipe(merged, source=source)
-    parseable = {k: v for k, v in merged.items() if k not in _SUBCOMMAND_KEYS}
+    seed = merged.get("seed_everything")
+    if seed is not None and not isinstance(seed, (bool, int)):
+        raise RecipeError(f"{source}: seed_everything: expected an int or a bool, got {seed!r}")
+    # Parsed on a copy (jsonargparse edits what it parses); no seeding as a side effect.
+    skip = (*_SUBCOMMAND_KEYS, "seed_everything")
+    parseable = copy.deepcopy({k: v for k, v in merged.items() if k not in skip})
     try:
         if "model" in merged and "data" in merged:
             _parse_with_cli(parseable)

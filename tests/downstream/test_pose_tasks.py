@@ -38,7 +38,7 @@ def _median_error(task, loader):
 @pytest.fixture
 def vq_checkpoint(tmp_path, tiny_net_kwargs):
     torch.manual_seed(0)
-    net = VQVAE2(**tiny_net_kwargs)
+    net = VQVAE2(**tiny_net_kwargs, codebook_init="random")  # codes spread from the start
     path = tmp_path / "vq.ckpt"
     torch.save({"state_dict": {f"net.{k}": v for k, v in net.state_dict().items()},
                 "hyper_parameters": {"net_config": net.config}}, path)
@@ -69,13 +69,12 @@ def test_head_on_frozen_checkpoint_encoder_learns(tiny_data, vq_checkpoint):
 def test_posenet_trains_end_to_end_and_reloads_weights(tiny_data, tmp_path):
     pl.seed_everything(0, verbose=False)
     dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
-    task = PoseNetTask(ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), hidden=64, dropout=0.0, lr=2e-3)
-    assert task.encoder.training or True
-    assert all(p.requires_grad for p in task.encoder.parameters())
+    task = PoseNetTask(ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), hidden=64, dropout=0.0, lr=3e-3)
+    assert all(p.requires_grad for p in task.encoder.parameters())  # trained end to end
     dm.setup()
-    task.setup("fit") if False else task.set_translation_stats(*dm.pose_statistics())
+    task.set_translation_stats(*dm.pose_statistics())
     before = _median_error(task, dm.train_dataloader())
-    _trainer(20).fit(task, dm)
+    _trainer(40).fit(task, dm)
     after = _median_error(task, dm.train_dataloader())
     assert after < 0.6 * before, (before, after)
     weights = tmp_path / "backbone.pt"

@@ -1,9 +1,12 @@
 """Pose regression (§IV-A): a head on a frozen encoder, and the PoseNet baseline.
 
 Both regress a translation and a log-quaternion, trained with the learnable homoscedastic
-loss of Kendall and Cipolla (2017) initialised at ``s_x = 0``, ``s_q = -3``; translations are
-normalised by the training set's mean and standard deviation; Adam at 1e-4 with a StepLR
-(gamma 0.5). Batches follow :class:`PoseBatch`.
+loss of Kendall and Cipolla (2017) initialised at ``s_x = 0``, ``s_q = -3``; the network
+predicts translations normalised by the training set's mean and standard deviation, and the
+translation residual is taken in metres after de-normalisation (the scale Kendall's
+initialisation was chosen for: with unit-scale residuals the rotation term, weighted
+e^3 = 20, drowns the translation term). Adam at 1e-4 with a StepLR (gamma 0.5). Batches
+follow :class:`PoseBatch`.
 """
 
 from __future__ import annotations
@@ -137,9 +140,11 @@ class PoseRegressionTask(DownstreamTask):
     # ----------------------------------------------------------------- steps
     def compute_loss(self, batch: dict[str, Any], stage: str) -> Tensor:
         t_norm, logq = self.head(self.latent(batch))
-        target_t = (batch["translation"].float() - self.t_mean) / self.t_std
+        # The head predicts normalised positions; L_t is measured in metres, the scale for
+        # which Kendall's s_x = 0, s_q = -3 initialisation balances the two terms.
+        t_metric = t_norm * self.t_std + self.t_mean
         target_q = quat_log(batch["quaternion"].float())
-        total, l_t, l_q = self.loss(t_norm, logq, target_t, target_q)
+        total, l_t, l_q = self.loss(t_metric, logq, batch["translation"].float(), target_q)
         if not bool(torch.isfinite(total.detach())):
             raise FloatingPointError(f"non-finite pose loss at step {self.global_step} ({stage})")
         b = t_norm.shape[0]

@@ -7,7 +7,7 @@ The chain (each stage reuses what a previous run left in ``--out`` when it still
    the cars, and a held-out split rendered from another seed (other cars, light and lamps).
 2. *Training* through ``blindkit fit`` (the LightningCLI) with ``recipes/quickstart.yaml``:
    the pretraining split is read back by :class:`~blindkit.data.CocoInstances` exactly as real
-   data (cars cut out of the frames with cars, pasted onto the car-free frames), a car-blind
+   data (cars cut out of the frames with cars, pasted onto the car-free frames); a car-blind
    :class:`~blindkit.tasks.BlindTask`, then the non-blind :class:`~blindkit.tasks.VQVAETask`
    trained identically (the same recipe with ``--model vqvae``: network, steps, batches, seed).
 3. *Overlay set* (:func:`blindkit.data.overlay_set_cli.make_overlay_set`): fixed samples made
@@ -32,7 +32,7 @@ from typing import Any
 import torch
 import yaml
 
-from blindkit.experiments.quickstart_report import headline, write_quickstart_report
+from blindkit.experiments.quickstart_report import format_probe, headline, write_quickstart_report
 
 __all__ = ["PRESETS", "Preset", "QuickstartError", "main", "run_quickstart"]
 
@@ -166,8 +166,9 @@ def make_data(out: Path, p: Preset, seed: int, force: bool, log: _Log) -> dict[s
 def data_fragment(split: Path, min_area: float) -> dict[str, Any]:
     """The recipe fragment whose ``data.sources`` read one rendered split as real data.
 
-    The COCO instances of the frames with cars give cut-outs and natural images; the car-free
-    twin frames (``clean/``) are the backgrounds.
+    The split's ``instances.json`` lists the frames with cars (their car instances give the
+    cut-outs and the natural images) and, without annotations, their car-free twins in
+    ``clean/`` (the backgrounds): one ``coco`` source, as for a real COCO folder.
     """
     return {
         "data": {
@@ -183,11 +184,7 @@ def data_fragment(split: Path, min_area: float) -> dict[str, Any]:
                             "min_visibility": 0.5,
                             "name": "carpark",
                         },
-                    },
-                    {
-                        "class_path": "image-folder",
-                        "init_args": {"root": str(split / "clean"), "name": "carpark-clean"},
-                    },
+                    }
                 ]
             },
         }
@@ -250,16 +247,15 @@ def run_quickstart(
     stage("data", s)
     min_area = float(load_recipe(RECIPE)["data"]["init_args"]["sources"][0]["init_args"]["min_area"])
     min_area = min_area * (p.size / 64) ** 2  # the recipe's value is for 64 px frames
-    configs = []
-    if p.recipe:
-        configs.append(_write_yaml(out / "recipe_preset.yaml", p.recipe, f"preset {p.name}"))
-    configs.append(
-        _write_yaml(
-            out / "recipe_data.yaml",
-            data_fragment(splits["train"], min_area),
-            "the pretraining split, written by blindkit experiment quickstart",
-        )
+    preset_cfg = (
+        [_write_yaml(out / "recipe_preset.yaml", p.recipe, f"preset {p.name}")] if p.recipe else []
     )
+    train_cfg = _write_yaml(
+        out / "recipe_train.yaml",
+        data_fragment(splits["train"], min_area),
+        "the pretraining split, written by blindkit experiment quickstart",
+    )
+    configs = [*preset_cfg, train_cfg]
     extra = ["--seed_everything", str(seed)]
     ckpts: dict[str, Path] = {}
     for name, model in (("blind", []), ("nonblind", ["--model", "vqvae"])):
@@ -275,7 +271,7 @@ def run_quickstart(
         data_fragment(splits["heldout"], min_area),
         "the held-out split, written by blindkit experiment quickstart",
     )
-    dm = datamodule_from_recipes([RECIPE, *map(str, configs[:-1]), str(held)])
+    dm = datamodule_from_recipes([RECIPE, *map(str, preset_cfg), str(held)])
     if not isinstance(dm, BlindDataModule):
         raise QuickstartError(f"the recipe's data is {type(dm).__name__}, not a BlindDataModule")
     dm.held_out = HeldOutSplit(fraction=1.0)  # every image of the held-out split
@@ -293,7 +289,7 @@ def run_quickstart(
     log("evaluating on the held-out rendered pairs (cars rendered in the scene)")
     rendered = evaluate(ckpts["blind"], splits["heldout"], out_dir=out / "rendered", **common)  # type: ignore[arg-type]
     stage("evaluate", s)
-    timings["total"] = round(log.t0 and time.perf_counter() - log.t0, 1)
+    timings["total"] = round(time.perf_counter() - log.t0, 1)
     summary = {
         "preset": {k: v for k, v in asdict(p).items() if k != "recipe"},
         "seed": seed,
@@ -308,7 +304,7 @@ def run_quickstart(
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
     (out / "quickstart.json").write_text(json.dumps(summary, indent=2) + "\n")
-    write_quickstart_report(out, summary, metrics)
+    write_quickstart_report(out, summary)
     return summary
 
 
@@ -335,8 +331,8 @@ def _print_headline(summary: dict[str, Any], out: Path) -> None:
             f"({'beats' if h['blind_beats_telea'] else 'does not beat'} Telea)"
         )
         print(
-            f"  probe accuracy (50% = blind): blind {h['probe_blind']}, non-blind "
-            f"{h['probe_nonblind']}"
+            f"  probe accuracy (50% = blind): blind {format_probe(h['probe_blind'])}, "
+            f"non-blind {format_probe(h['probe_nonblind'])}"
         )
     print(f"\ntotal {summary['timings_s']['total']:.0f} s; report: {out / 'report.md'}")
 

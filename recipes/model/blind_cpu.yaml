@@ -1,0 +1,12 @@
+blindkit_recipe: 1
+# The blind Siamese VQ-VAE-2 sized for a CPU (64 channels, 256 codes per level; 64 px input).
+#   blindkit fit --config model/blind_cpu --config data/coco_person --config trainer/cpu
+model:
+  class_path: blind
+  init_args:
+    net:
+      class_path: vqvae2
+      init_args: {channels: 64, res_blocks: 2, res_channels: 32, embed_dim: 32, num_codes: 256}
+    gamma_q: 1.0
+    gamma_o: 1.0
+    omega: 1.0
