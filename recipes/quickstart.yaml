@@ -7,28 +7,23 @@ blindkit_recipe: 1
 #   blindkit experiment quickstart --out runs/quickstart   # renders the data, then runs this
 #   blindkit fit --config quickstart                       # this recipe alone, once the data exists
 #
-# Sized for a 2-core CPU: 64 px, bf16-mixed (several times faster than fp32 for convs on this
-# CPU), a 64-channel network, 1,000 steps of 16 backgrounds + 4 natural frames. The data paths
-# are those `blindkit experiment quickstart --out runs/quickstart` writes; the experiment passes
-# its own paths when --out differs. The non-blind baseline is this recipe with `--model vqvae`.
-seed_everything: 0
+# The CPU model and trainer (64 px, bf16-mixed: several times faster than fp32 for convs on
+# this CPU) with 1,000 steps of 16 backgrounds + 4 natural frames. The data paths are those
+# `blindkit experiment quickstart --out runs/quickstart` writes; the experiment passes its own
+# when --out differs. The non-blind baseline is this recipe with `--model vqvae`.
+compose: [model/blind_cpu, trainer/cpu]
 trainer:
-  accelerator: cpu
-  devices: 1
-  precision: bf16-mixed
   max_steps: 1000
-  logger: false
   limit_val_batches: 2
   check_val_every_n_epoch: 5
-  num_sanity_val_steps: 0
   enable_model_summary: false
+  callbacks:
+    # Save at the end of every training epoch, so the run's last step is what is kept (the
+    # default saves after validation, which runs only every fifth epoch here).
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {save_on_train_epoch_end: true}
 model:
-  class_path: blind
-  init_args:
-    net:
-      class_path: vqvae2
-      init_args: {channels: 64, res_blocks: 2, res_channels: 32, embed_dim: 32, num_codes: 256}
-    grid_size: 0
+  init_args: {grid_size: 0}
 data:
   class_path: blind-pairs
   init_args:

@@ -6,11 +6,16 @@ blindkit_recipe: 1
 #   blindkit evaluate --ckpt CKPT --overlay-set runs/sets/car --out runs/eval/car
 # COCO128 has 47 cars in 12 images, most of them small: min_area 100 and min_visibility 0.3
 # keep 21 cut-outs (11 for training, 10 held out). The held-out split (25 % of the images by
-# hash, seed 1) is the same as coco_person_blind's; images are stretched to 64 px.
+# hash, seed 1) is the same as coco_person_blind's; images are stretched to 64 px; 1,500 steps.
 compose: [model/blind_cpu, data/coco_car, trainer/cpu]
 trainer:
+  max_steps: 1500
   check_val_every_n_epoch: 20
   enable_model_summary: false
+  callbacks:
+    # Every 100 steps (the default saves only after validation): the last step is kept.
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {every_n_train_steps: 100}
 model:
   init_args: {grid_size: 0}
 data:

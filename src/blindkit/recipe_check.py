@@ -23,6 +23,7 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import sys
@@ -199,10 +200,8 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
                 if isinstance(c, dict) and "id" in c and "name" in c
             }
             listings.append(f"{ann}: " + ", ".join(f"{n} ({k})" for k, n in sorted(cats.items())))
-            try:
+            with contextlib.suppress(ClassSetError):  # no class of the set in this source
                 found += list(class_set.resolve(cats, source=str(ann), strict=False).values())
-            except ClassSetError:
-                pass
         if not listings or unchecked:
             continue  # a class may live in a source whose classes are only known at setup
         missing = class_set.missing(found)
@@ -214,7 +213,7 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
             )
 
 
-def check_recipe(recipes: Sequence[str | os.PathLike[str]]) -> None:
+def check_recipe(recipes: Sequence[str | Path]) -> None:
     """Check recipes merged in order (as ``--config A --config B``), without training.
 
     Args:

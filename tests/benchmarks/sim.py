@@ -37,7 +37,9 @@ def main() -> None:
     traj = drive(lay, TrajectoryConfig(spacing=0.5), seed=3)
     on_floor = (traj.level == 2).nonzero().squeeze(1)
     pick = on_floor[torch.linspace(0, len(on_floor) - 1, VIEWS).long()]
-    views = camera_batch(DEFAULT_RIG[2], traj.rotation, traj.position, traj.level, SIZE).subset(pick)
+    views = camera_batch(DEFAULT_RIG[2], traj.rotation, traj.position, traj.level, SIZE).subset(
+        pick
+    )
     renderer = CarparkRenderer(scene)
     result: dict[str, object] = {
         "benchmark": "sim",

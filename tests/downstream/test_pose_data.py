@@ -15,7 +15,7 @@ def test_floors_filter_and_statistics(tiny_data):
     assert item["image"].shape == (3, 32, 32) and item["quaternion"].shape == (4,)
     dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], val=["D2T1/centre"], eval_floors=[0])
     dm.setup()
-    mean, std = dm.pose_statistics()
+    mean, _std = dm.pose_statistics()
     assert torch.allclose(mean, all_frames.poses["translation"].mean(0))
     assert set(dm.val_set.poses["floor"].tolist()) == {0}
     batch = next(iter(dm.val_dataloader()))

@@ -16,11 +16,13 @@ def test_homoscedastic_loss_value_and_gradients():
     pt = torch.randn(5, 3, generator=g, requires_grad=True)
     pq = torch.randn(5, 3, generator=g, requires_grad=True)
     tt, tq = torch.randn(5, 3, generator=g), torch.randn(5, 3, generator=g)
-    total, l_t, l_q = loss(pt, pq, tt, tq)
+    total, l_t, _l_q = loss(pt, pq, tt, tq)
     ref_t = (pt - tt).abs().sum(1).mean()
     ref_q = (pq - tq).abs().sum(1).mean()
     assert float(l_t) == pytest.approx(float(ref_t))
-    assert float(total) == pytest.approx(float(ref_t) + 0.0 + float(ref_q) * math.exp(3.0) - 3.0, rel=1e-6)
+    assert float(total) == pytest.approx(
+        float(ref_t) + 0.0 + float(ref_q) * math.exp(3.0) - 3.0, rel=1e-6
+    )
     total.backward()
     # dL/ds = 1 - L e^-s: the weights move towards s = log L.
     assert float(loss.s_x.grad) == pytest.approx(1 - float(ref_t), rel=1e-5)
@@ -43,7 +45,9 @@ def test_median_error_by_hand():
     true_t = torch.tensor([[0.0, 0, 0], [1, 1, 1], [2, 0, 0], [0, 0, 5]])
     pred_t = torch.tensor([[3.0, 4, 0], [1, 1, 3], [2, 1, 0], [0, 0, 0]])  # errors 5, 2, 1, 5
     q = torch.tensor([[1.0, 0, 0, 0]]).expand(4, 4)
-    turn = quat_from_axis_angle(torch.tensor([1.0, 0, 0]), torch.tensor([0.0, math.pi / 2, math.pi, -math.pi / 2]))
+    turn = quat_from_axis_angle(
+        torch.tensor([1.0, 0, 0]), torch.tensor([0.0, math.pi / 2, math.pi, -math.pi / 2])
+    )
     e = pose_errors(pred_t, turn, true_t, q)
     s = e.summary()
     assert s["median_t"] == pytest.approx(3.5)  # (2 + 5) / 2

@@ -7,49 +7,72 @@ import pytest
 import torch
 from torch import nn
 
-from blindkit.checkpoint import CheckpointError
+from blindkit.checkpoint import CheckpointError, load_vqvae
 from blindkit.downstream import (
     DownstreamTask,
     LatentFrames,
     PoseDataModule,
+    PoseFrames,
     PoseHead,
     PoseNetTask,
     PoseRegressionTask,
     ResNetBackbone,
     pose_errors,
 )
-from blindkit.models import VQVAE2
-from blindkit.registry import get, register, REGISTRY
+from blindkit.models import VQVAE2, LatentEncoder
+from blindkit.registry import REGISTRY, get, register
+from blindkit.tasks import VQVAETask
 
 
 def _trainer(epochs):
-    return pl.Trainer(max_epochs=epochs, accelerator="cpu", logger=False, enable_checkpointing=False,
-                      enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0)
+    return pl.Trainer(
+        max_epochs=epochs,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+    )
 
 
 @torch.no_grad()
 def _median_error(task, loader):
     task.eval()
     out = [(*task.predict_pose(b), b["translation"], b["quaternion"]) for b in loader]
-    pt, pq, tt, tq = (torch.cat(x) for x in zip(*out))
+    pt, pq, tt, tq = (torch.cat(x) for x in zip(*out, strict=False))
     return pose_errors(pt, pq, tt, tq).summary()["median_t"]
 
 
 @pytest.fixture
-def vq_checkpoint(tmp_path, tiny_net_kwargs):
-    torch.manual_seed(0)
-    net = VQVAE2(**tiny_net_kwargs, codebook_init="random")  # codes spread from the start
+def vq_checkpoint(tmp_path, tiny_data, tiny_net_kwargs):
+    """A real VQVAETask checkpoint: a few steps on the frames (data-initialised codebooks)."""
+    pl.seed_everything(0, verbose=False)
+    task = VQVAETask(net=VQVAE2(**tiny_net_kwargs), grid_size=0)
+    frames = PoseFrames(tiny_data, "D1T1/centre")
+    loader = torch.utils.data.DataLoader(frames, batch_size=16, shuffle=True)
+    trainer = pl.Trainer(
+        max_steps=8,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+    )
+    trainer.fit(task, loader)
     path = tmp_path / "vq.ckpt"
-    torch.save({"state_dict": {f"net.{k}": v for k, v in net.state_dict().items()},
-                "hyper_parameters": {"net_config": net.config}}, path)
+    trainer.save_checkpoint(path)
     return path
 
 
-def test_head_on_frozen_checkpoint_encoder_learns(tiny_data, vq_checkpoint):
+def test_head_on_frozen_encoder_learns(tiny_data):
     pl.seed_everything(0, verbose=False)
     dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
-    task = PoseRegressionTask(str(vq_checkpoint), PoseHead(32, channels=32, hidden=64, dropout=0.0),
-                              lr=2e-3, cache_latents=True)
+    encoder = nn.Sequential(nn.Conv2d(3, 32, 4, 4), nn.BatchNorm2d(32), nn.ReLU())
+    task = PoseRegressionTask(
+        encoder, PoseHead(32, channels=32, hidden=64, dropout=0.0), lr=2e-3, cache_latents=True
+    )
     before_params = {k: v.clone() for k, v in task.encoder.state_dict().items()}
     dm.setup()
     task.set_translation_stats(*dm.pose_statistics())
@@ -57,8 +80,9 @@ def test_head_on_frozen_checkpoint_encoder_learns(tiny_data, vq_checkpoint):
     _trainer(25).fit(task, dm)
     assert isinstance(dm.train_set, LatentFrames)  # latents were cached once
     after = _median_error(task, dm.train_dataloader())
-    assert after < 0.6 * before, (before, after)
-    # Frozen: no gradients, eval mode (even after fit put the task in train mode), unchanged.
+    assert after < 0.4 * before, (before, after)
+    # Frozen: no gradients, eval mode (even after fit put the task in train mode), and its
+    # BatchNorm statistics did not move.
     assert not any(p.requires_grad for p in task.encoder.parameters())
     task.train()
     assert not task.encoder.training and task.head.training
@@ -66,10 +90,24 @@ def test_head_on_frozen_checkpoint_encoder_learns(tiny_data, vq_checkpoint):
         assert torch.equal(v, before_params[k]), k
 
 
+def test_encoder_from_checkpoint_path(vq_checkpoint, tiny_data):
+    task = PoseRegressionTask(str(vq_checkpoint))
+    assert isinstance(task.encoder, LatentEncoder)
+    assert not task.encoder.training and not any(p.requires_grad for p in task.encoder.parameters())
+    x = torch.stack([PoseFrames(tiny_data, "D1T1/centre")[i]["image"] for i in range(4)])
+    ref = load_vqvae(vq_checkpoint).latent(x)
+    assert torch.equal(task.encode(x), ref)
+    assert task.head.features[0].in_channels == ref.shape[1]  # head built for the latent
+    with pytest.raises(CheckpointError, match="does not exist"):
+        PoseRegressionTask(str(vq_checkpoint) + ".missing")
+
+
 def test_posenet_trains_end_to_end_and_reloads_weights(tiny_data, tmp_path):
     pl.seed_everything(0, verbose=False)
     dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
-    task = PoseNetTask(ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), hidden=64, dropout=0.0, lr=3e-3)
+    task = PoseNetTask(
+        ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), hidden=64, dropout=0.0, lr=3e-3
+    )
     assert all(p.requires_grad for p in task.encoder.parameters())  # trained end to end
     dm.setup()
     task.set_translation_stats(*dm.pose_statistics())
@@ -79,7 +117,9 @@ def test_posenet_trains_end_to_end_and_reloads_weights(tiny_data, tmp_path):
     assert after < 0.6 * before, (before, after)
     weights = tmp_path / "backbone.pt"
     torch.save(task.encoder.state_dict(), weights)
-    again = PoseNetTask(ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), weights=str(weights))
+    again = PoseNetTask(
+        ResNetBackbone(widths=(8, 16, 16, 32), blocks=(1, 1, 1, 1)), weights=str(weights)
+    )
     for k, v in task.encoder.state_dict().items():
         assert torch.equal(again.encoder.state_dict()[k], v)
     with pytest.raises(CheckpointError, match="do not fit"):

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import sys
-import tomllib
 from collections.abc import Callable, Iterable, Sequence
 from importlib.metadata import EntryPoint
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-import torch
+import tomllib
 
 import blindkit.registry as reg
 
@@ -78,31 +77,46 @@ def write_images(root: Path, n: int = 8, h: int = 40, w: int = 48, seed: int = 0
     return root
 
 
-def write_coco(root: Path, classes: Sequence[str], per_class: int = 3, empty: int = 8, seed: int = 0) -> Path:
+def write_coco(
+    root: Path, classes: Sequence[str], per_class: int = 3, empty: int = 8, seed: int = 0
+) -> Path:
     """A COCO folder (``images/``, ``annotations.json``) with ``per_class`` images of each class
     (one filled rectangle each) and ``empty`` images without any object."""
     rng = np.random.default_rng(seed)
     (root / "images").mkdir(parents=True, exist_ok=True)
     h, w = 40, 48
-    cats = [{"id": i + 1, "name": c, "supercategory": "thing"} for i, c in enumerate(dict.fromkeys(classes))]
+    cats = [
+        {"id": i + 1, "name": c, "supercategory": "thing"}
+        for i, c in enumerate(dict.fromkeys(classes))
+    ]
     images, anns = [], []
-    iid = 0
     plan = [c["id"] for c in cats for _ in range(per_class)] + [0] * empty
-    for cid in plan:
-        iid += 1
+    for iid, cid in enumerate(plan, start=1):
         img = smooth_image(rng, h, w)
         fname = f"{iid:06d}.png"
         if cid:
             x0, y0 = int(rng.integers(2, 16)), int(rng.integers(2, 12))
             x1, y1 = x0 + int(rng.integers(18, 28)), y0 + int(rng.integers(16, 24))
-            cv2.rectangle(img, (x0, y0), (x1 - 1, y1 - 1), tuple(int(v) for v in rng.integers(0, 255, 3)), -1)
+            cv2.rectangle(
+                img, (x0, y0), (x1 - 1, y1 - 1), tuple(int(v) for v in rng.integers(0, 255, 3)), -1
+            )
             poly = [x0, y0, x1, y0, x1, y1, x0, y1]
-            anns.append({"id": len(anns) + 1, "image_id": iid, "category_id": cid, "iscrowd": 0,
-                         "segmentation": [[float(v) for v in poly]], "area": float((x1 - x0) * (y1 - y0)),
-                         "bbox": [x0, y0, x1 - x0, y1 - y0]})
+            anns.append(
+                {
+                    "id": len(anns) + 1,
+                    "image_id": iid,
+                    "category_id": cid,
+                    "iscrowd": 0,
+                    "segmentation": [[float(v) for v in poly]],
+                    "area": float((x1 - x0) * (y1 - y0)),
+                    "bbox": [x0, y0, x1 - x0, y1 - y0],
+                }
+            )
         cv2.imwrite(str(root / "images" / fname), img)
         images.append({"id": iid, "file_name": fname, "height": h, "width": w})
-    (root / "annotations.json").write_text(json.dumps({"images": images, "annotations": anns, "categories": cats}))
+    (root / "annotations.json").write_text(
+        json.dumps({"images": images, "annotations": anns, "categories": cats})
+    )
     return root
 
 
@@ -137,7 +151,7 @@ def write_blob_photos(root: Path, rgb: Sequence[float], n: int = 8, seed: int = 
     """Images ``root/<i>.png``; the even ones hold a disc of colour ``rgb`` (in [0, 1])."""
     rng = np.random.default_rng(seed)
     root.mkdir(parents=True, exist_ok=True)
-    bgr = tuple(int(round(255 * v)) for v in reversed(list(rgb)))
+    bgr = tuple(round(255 * v) for v in reversed(list(rgb)))
     for i in range(n):
         img = (smooth_image(rng, 40, 48) // 3).astype(np.uint8)  # dark: never in a bright range
         if i % 2 == 0:
@@ -172,11 +186,18 @@ def encoder_ckpt(tmp_path_factory: pytest.TempPathFactory) -> Path:
     pl.seed_everything(0, verbose=False)
     task = BlindTask(VQVAE2(**TINY_NET), grid_size=0)
     trainer = pl.Trainer(
-        accelerator="cpu", max_steps=1, logger=False, enable_checkpointing=False,
-        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0,
+        accelerator="cpu",
+        max_steps=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
         default_root_dir=out,
     )
-    trainer.fit(task, SyntheticShapesDataModule(size=32, train_length=4, val_length=2, batch_size=2))
+    trainer.fit(
+        task, SyntheticShapesDataModule(size=32, train_length=4, val_length=2, batch_size=2)
+    )
     path = out / "tiny_blind.ckpt"
     trainer.save_checkpoint(path)
     return path
@@ -189,8 +210,13 @@ def tiny_trainer() -> Callable[..., Any]:
 
     def make(**kw: Any) -> pl.Trainer:
         args: dict[str, Any] = dict(
-            accelerator="cpu", devices=1, logger=False, enable_checkpointing=False,
-            enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
+            accelerator="cpu",
+            devices=1,
+            logger=False,
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+            num_sanity_val_steps=0,
         )
         args.update(kw)
         return pl.Trainer(**args)
@@ -206,4 +232,3 @@ def batches(loader: Iterable[Any], n: int = 1) -> list[Any]:
         if len(out) == n:
             break
     return out
-

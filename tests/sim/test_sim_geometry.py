@@ -9,9 +9,9 @@ import torch
 
 from blindkit.downstream.pose import matrix_from_ypr
 from blindkit.sim.carpark import (
-    PinholeCamera,
     CarparkRenderer,
     Lighting,
+    PinholeCamera,
     build_scene,
     camera_batch,
 )
@@ -74,7 +74,17 @@ def test_pillar_appears_where_projected(layout, empty):
 
 
 def test_car_pixel_has_its_instance(layout):
-    car = ParkedCar(floor=0, row=1, bay=5, shape=0, colour=(0.8, 0.1, 0.1), nose_in=True, dx=0.0, gap=0.3, uid=42)
+    car = ParkedCar(
+        floor=0,
+        row=1,
+        bay=5,
+        shape=0,
+        colour=(0.8, 0.1, 0.1),
+        nose_in=True,
+        dx=0.0,
+        gap=0.3,
+        uid=42,
+    )
     scene = build_scene(layout, [car], Lighting())
     body = car_boxes(layout, car, 1)[0]
     centre = [(body.lo[i] + body.hi[i]) / 2 for i in range(3)]

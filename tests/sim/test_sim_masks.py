@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import torch
 
-from blindkit.sim.carpark import DEFAULT_RIG, CarparkRenderer, TrajectoryConfig, camera_batch, drive, run_scene
+from blindkit.sim.carpark import (
+    DEFAULT_RIG,
+    CarparkRenderer,
+    TrajectoryConfig,
+    camera_batch,
+    drive,
+    run_scene,
+)
 
 
 def test_cars_change_only_masked_pixels(layout):

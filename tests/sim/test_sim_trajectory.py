@@ -4,7 +4,14 @@ import pytest
 import torch
 
 from blindkit.downstream.pose import quat_to_matrix
-from blindkit.sim.carpark import DEFAULT_RIG, CarparkLayout, TrajectoryConfig, camera_batch, drive, world_poses
+from blindkit.sim.carpark import (
+    DEFAULT_RIG,
+    CarparkLayout,
+    TrajectoryConfig,
+    camera_batch,
+    drive,
+    world_poses,
+)
 from blindkit.sim.carpark.scene import RunSpec, SimError
 
 

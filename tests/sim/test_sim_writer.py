@@ -11,12 +11,19 @@ import torch
 from pycocotools import mask as mask_utils
 
 from blindkit.cli import main as cli
-from blindkit.data.coco import CocoInstances
 from blindkit.data.class_sets import Car
+from blindkit.data.coco import CocoInstances
 from blindkit.data.io import read_image
 from blindkit.data.overlay_set import OverlaySet
 from blindkit.data.source import BadSampleLog
-from blindkit.sim.carpark import DEFAULT_RIG, CarparkRenderer, TrajectoryConfig, camera_batch, drive, run_scene
+from blindkit.sim.carpark import (
+    DEFAULT_RIG,
+    CarparkRenderer,
+    TrajectoryConfig,
+    camera_batch,
+    drive,
+    run_scene,
+)
 from blindkit.sim.carpark.cars import derive_seed
 from blindkit.sim.carpark.writer import CarparkData
 
@@ -24,9 +31,30 @@ from blindkit.sim.carpark.writer import CarparkData
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
     out = tmp_path_factory.mktemp("carpark")
-    argv = ["data", "carpark", "--out", str(out), "--size", "32", "--floors", "2", "--runs", "D1T1",
-            "--cameras", "centre", "--spacing", "4", "--pretrain", "6", "--pretrain-days", "2",
-            "--preview", "--quiet", "--threads", "1"]
+    argv = [
+        "data",
+        "carpark",
+        "--out",
+        str(out),
+        "--size",
+        "32",
+        "--floors",
+        "2",
+        "--runs",
+        "D1T1",
+        "--cameras",
+        "centre",
+        "--spacing",
+        "4",
+        "--pretrain",
+        "6",
+        "--pretrain-days",
+        "2",
+        "--preview",
+        "--quiet",
+        "--threads",
+        "1",
+    ]
     assert cli(argv) == 0
     return out
 
@@ -55,13 +83,17 @@ def test_coco_masks_are_the_rendered_instances(written):
     scene = run_scene(data.layout, "D1T1")
     traj = drive(data.layout, TrajectoryConfig(spacing=4), derive_seed(0, "drive", "D1T1"))
     views = camera_batch(DEFAULT_RIG[2], traj.rotation, traj.position, traj.level, 32)
-    img = max(doc["images"], key=lambda im: sum(a["image_id"] == im["id"] for a in doc["annotations"]))
+    img = max(
+        doc["images"], key=lambda im: sum(a["image_id"] == im["id"] for a in doc["annotations"])
+    )
     res = CarparkRenderer(scene).render(views.subset(torch.tensor([img["id"]])))
     anns = [a for a in doc["annotations"] if a["image_id"] == img["id"]]
     assert anns
     for a in anns:
-        m = mask_utils.decode({"size": a["segmentation"]["size"], "counts": a["segmentation"]["counts"].encode()})
-        inst = [k for k, v in scene.car_uid.items() if v == a["track_id"]][0]
+        m = mask_utils.decode(
+            {"size": a["segmentation"]["size"], "counts": a["segmentation"]["counts"].encode()}
+        )
+        inst = next(k for k, v in scene.car_uid.items() if v == a["track_id"])
         assert np.array_equal(m.astype(bool), (res.instance[0] == inst).numpy())
         assert a["area"] == int(m.sum())
 
@@ -73,7 +105,12 @@ def test_pretrain_pairs_and_coco_source(written):
     outside = item["overlay_mask"].expand_as(item["image"]) == 0
     # x_c and x_c' differ only where the cars are (8-bit rounding aside).
     assert float((item["image"] - item["overlay"]).abs()[outside].max()) <= 1 / 255 + 1e-6
-    src = CocoInstances(str(written / "pretrain" / "instances.json"), str(written / "pretrain"), min_area=4, min_visibility=0.0)
+    src = CocoInstances(
+        str(written / "pretrain" / "instances.json"),
+        str(written / "pretrain"),
+        min_area=4,
+        min_visibility=0.0,
+    )
     index = src.scan(Car(), BadSampleLog("raise"))
     keys = {ref.key for ref in index.backgrounds}
     assert {f"clean/{i:06d}.png" for i in range(6)} <= keys  # the car-free views are Z_c
@@ -85,5 +122,7 @@ def test_pretrain_pairs_and_coco_source(written):
 def test_bad_input_is_reported(tmp_path, capsys):
     assert cli(["data", "carpark", "--out", str(tmp_path), "--runs", "D1X1"]) == 2
     assert "D<day>T<trial>" in capsys.readouterr().err
-    assert cli(["data", "carpark", "--out", str(tmp_path), "--cameras", "roof", "--floors", "1"]) == 2
+    assert (
+        cli(["data", "carpark", "--out", str(tmp_path), "--cameras", "roof", "--floors", "1"]) == 2
+    )
     assert "unknown camera 'roof'" in capsys.readouterr().err

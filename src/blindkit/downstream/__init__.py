@@ -5,7 +5,13 @@ to add your own task; see ``docs/localisation.md``.
 """
 
 from blindkit.downstream.base import DownstreamTask, load_encoder, probe_channels
-from blindkit.downstream.data import LatentFrames, PoseDataError, PoseDataModule, PoseFrames, read_poses
+from blindkit.downstream.data import (
+    LatentFrames,
+    PoseDataError,
+    PoseDataModule,
+    PoseFrames,
+    read_poses,
+)
 from blindkit.downstream.heads import PoseHead, ResNetBackbone
 from blindkit.downstream.losses import HomoscedasticPoseLoss
 from blindkit.downstream.metrics import PoseErrors, median, pose_errors

@@ -101,6 +101,11 @@ class DownstreamTask(pl.LightningModule):
             self.encoder.eval()
         return self
 
+    def on_train_epoch_start(self) -> None:
+        # Lightning keeps the mode a module had before fit(); a task evaluated first would
+        # otherwise train its head with BatchNorm and dropout in eval mode.
+        self.train()
+
     def encode(self, images: Tensor) -> Tensor:
         """The encoder's latent of ``images`` (no graph when frozen)."""
         if self.freeze_encoder:
@@ -113,7 +118,9 @@ class DownstreamTask(pl.LightningModule):
         if "latent" in batch:
             return batch["latent"].float()
         if "image" not in batch:
-            raise KeyError(f"a downstream batch needs 'image' or 'latent'; got keys {sorted(batch)}")
+            raise KeyError(
+                f"a downstream batch needs 'image' or 'latent'; got keys {sorted(batch)}"
+            )
         return self.encode(batch["image"])
 
     def forward(self, images: Tensor) -> Any:

@@ -30,19 +30,26 @@ class PoseDataError(DataError):
 
 
 def read_poses(path: str | Path) -> dict[str, Tensor]:
-    """Read a ``poses.csv``: ``frame`` and ``floor`` ``(N,)`` long, ``translation`` ``(N, 3)``,
-    ``quaternion`` ``(N, 4)``.
+    """Read a ``poses.csv``.
+
+    Returns:
+        ``frame`` and ``floor`` ``(N,)`` long, ``translation`` ``(N, 3)``, ``quaternion``
+        ``(N, 4)``.
 
     Raises:
         PoseDataError: the file is missing, has another header, or a row does not parse.
     """
     p = Path(path)
     if not p.is_file():
-        raise PoseDataError(f"{p}: not found; write the data with `blindkit data carpark --out ...`")
+        raise PoseDataError(
+            f"{p}: not found; write the data with `blindkit data carpark --out ...`"
+        )
     with p.open(newline="") as fh:
         rows = list(csv.reader(fh))
     if not rows or [c.strip() for c in rows[0]] != HEADER:
-        raise PoseDataError(f"{p}: header must be {','.join(HEADER)}, got {','.join(rows[0]) if rows else '(empty)'}")
+        raise PoseDataError(
+            f"{p}: header must be {','.join(HEADER)}, got {','.join(rows[0]) if rows else '(empty)'}"
+        )
     frames, floors, vals = [], [], []
     for n, row in enumerate(rows[1:], start=2):
         if len(row) != len(HEADER):
@@ -78,25 +85,35 @@ class PoseFrames(Dataset[dict[str, Any]]):
     """
 
     def __init__(
-        self, root: str | Path, sequence: str, floors: Sequence[int] | None = None, in_memory: bool = True
+        self,
+        root: str | Path,
+        sequence: str,
+        floors: Sequence[int] | None = None,
+        in_memory: bool = True,
     ) -> None:
         self.folder = Path(root) / sequence
         if not self.folder.is_dir():
-            raise PoseDataError(f"{self.folder}: no such sequence folder (sequences are '<run>/<camera>')")
+            raise PoseDataError(
+                f"{self.folder}: no such sequence folder (sequences are '<run>/<camera>')"
+            )
         poses = read_poses(self.folder / "poses.csv")
         keep = torch.ones(len(poses["frame"]), dtype=torch.bool)
         if floors is not None:
             keep = torch.isin(poses["floor"], torch.tensor(list(floors)))
             if not keep.any():
                 have = sorted(set(poses["floor"].tolist()))
-                raise PoseDataError(f"{self.folder}: no frames on floors {list(floors)}; it has floors {have}")
+                raise PoseDataError(
+                    f"{self.folder}: no frames on floors {list(floors)}; it has floors {have}"
+                )
         self.poses = {k: v[keep] for k, v in poses.items()}
         self.sequence = sequence
         self.files = [self.folder / "images" / f"{int(f):06d}.png" for f in self.poses["frame"]]
         for f in self.files:
             if not f.is_file():
                 raise PoseDataError(f"{f}: image listed in {self.folder / 'poses.csv'} is missing")
-        self.images: list[Tensor] | None = [read_image(f) for f in self.files] if in_memory else None
+        self.images: list[Tensor] | None = (
+            [read_image(f) for f in self.files] if in_memory else None
+        )
 
     def __len__(self) -> int:
         return len(self.files)
@@ -139,7 +156,9 @@ def encode_dataset(
     return LatentFrames(torch.cat(latents), {k: torch.cat(v) for k, v in items.items()})
 
 
-def _sequences(root: str, seqs: Sequence[str], floors: Sequence[int] | None, in_memory: bool) -> Dataset[dict[str, Any]]:
+def _sequences(
+    root: str, seqs: Sequence[str], floors: Sequence[int] | None, in_memory: bool
+) -> Dataset[dict[str, Any]]:
     parts = [PoseFrames(root, s, floors, in_memory) for s in seqs]
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)
 
@@ -175,7 +194,12 @@ class PoseDataModule(pl.LightningDataModule):
         super().__init__()
         if not train:
             raise ValueError("PoseDataModule needs at least one training sequence")
-        self.root, self.train, self.val, self.test = root, list(train), val, test if test is not None else val
+        self.root, self.train, self.val, self.test = (
+            root,
+            list(train),
+            val,
+            test if test is not None else val,
+        )
         self.train_floors, self.eval_floors = train_floors, eval_floors
         self.batch_size, self.num_workers, self.in_memory = batch_size, num_workers, in_memory
         self.train_set: Dataset[dict[str, Any]] | None = None
@@ -194,8 +218,20 @@ class PoseDataModule(pl.LightningDataModule):
         """Mean and standard deviation ``(3,)`` of the training positions."""
         self.setup()
         assert self.train_set is not None
-        parts = self.train_set.datasets if isinstance(self.train_set, ConcatDataset) else [self.train_set]
-        t = torch.cat([p.poses["translation"] if isinstance(p, PoseFrames) else p.items["translation"] for p in parts])  # type: ignore[attr-defined]
+        parts = (
+            self.train_set.datasets
+            if isinstance(self.train_set, ConcatDataset)
+            else [self.train_set]
+        )
+        ts = []
+        for part in parts:
+            if isinstance(part, PoseFrames):
+                ts.append(part.poses["translation"])
+            elif isinstance(part, LatentFrames):
+                ts.append(part.items["translation"])
+            else:
+                raise PoseDataError(f"cannot read poses from {type(part).__name__}")
+        t = torch.cat(ts)
         return t.mean(0), t.std(0)
 
     def cache_latents(self, encode: Callable[[Tensor], Tensor]) -> None:
@@ -206,10 +242,14 @@ class PoseDataModule(pl.LightningDataModule):
             if ds is not None and not isinstance(ds, LatentFrames):
                 setattr(self, name, encode_dataset(ds, encode, self.batch_size))
 
-    def _loader(self, ds: Dataset[dict[str, Any]] | None, shuffle: bool, what: str) -> DataLoader[dict[str, Any]]:
+    def _loader(
+        self, ds: Dataset[dict[str, Any]] | None, shuffle: bool, what: str
+    ) -> DataLoader[dict[str, Any]]:
         if ds is None:
             raise PoseDataError(f"no {what} sequences were given to PoseDataModule")
-        return DataLoader(ds, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers)
+        return DataLoader(
+            ds, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers
+        )
 
     def train_dataloader(self) -> DataLoader[dict[str, Any]]:
         return self._loader(self.train_set, True, "training")

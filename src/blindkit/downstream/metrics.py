@@ -20,7 +20,7 @@ def median(x: Tensor) -> float:
     """The median of ``x`` (mean of the two middle values when ``len(x)`` is even)."""
     if x.numel() == 0:
         raise ValueError("median of an empty set of errors")
-    return float(torch.quantile(x.double().flatten(), 0.5))
+    return float(torch.quantile(x.detach().double().flatten(), 0.5))
 
 
 @dataclass
@@ -41,8 +41,12 @@ class PoseErrors:
         return int(self.translation.numel())
 
     def summary(self) -> dict[str, float]:
-        """Medians and means: ``median_t``, ``mean_t``, ``median_t2d``, ``mean_t2d``,
-        ``median_rot``, ``mean_rot`` and ``n``."""
+        """Medians and means of the errors.
+
+        Returns:
+            ``median_t``, ``mean_t``, ``median_t2d``, ``mean_t2d``, ``median_rot``,
+            ``mean_rot`` and ``n``.
+        """
         return {
             "median_t": median(self.translation),
             "mean_t": float(self.translation.double().mean()),
@@ -61,9 +65,14 @@ def pose_errors(pred_t: Tensor, pred_q: Tensor, true_t: Tensor, true_q: Tensor) 
         ValueError: the shapes do not match.
     """
     if pred_t.shape != true_t.shape or pred_t.shape[-1] != 3:
-        raise ValueError(f"positions must both be (N, 3), got {tuple(pred_t.shape)} and {tuple(true_t.shape)}")
+        raise ValueError(
+            f"positions must both be (N, 3), got {tuple(pred_t.shape)} and {tuple(true_t.shape)}"
+        )
     if pred_q.shape != true_q.shape or pred_q.shape[-1] != 4:
-        raise ValueError(f"quaternions must both be (N, 4), got {tuple(pred_q.shape)} and {tuple(true_q.shape)}")
+        raise ValueError(
+            f"quaternions must both be (N, 4), got {tuple(pred_q.shape)} and {tuple(true_q.shape)}"
+        )
+    pred_t, pred_q = pred_t.detach(), pred_q.detach()
     diff = (pred_t - true_t).double()
     return PoseErrors(
         translation=diff.norm(dim=-1),

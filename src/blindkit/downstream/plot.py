@@ -30,7 +30,9 @@ def plot_trajectories(
         title: text at the top.
         size: canvas width in pixels.
     """
-    pts = [truth[:, :2].double().cpu().numpy()] + [p[:, :2].double().cpu().numpy() for _, p in predictions]
+    pts = [truth[:, :2].double().cpu().numpy()] + [
+        p[:, :2].double().cpu().numpy() for _, p in predictions
+    ]
     allp = np.concatenate(pts)
     lo, hi = np.percentile(allp, 1, axis=0), np.percentile(allp, 99, axis=0)
     lo, hi = np.minimum(lo, pts[0].min(0)) - 2.0, np.maximum(hi, pts[0].max(0)) + 2.0
@@ -53,11 +55,15 @@ def plot_trajectories(
     for i, ((label, _), c) in enumerate(zip(predictions, _COLOURS, strict=False)):
         y = 40 + 18 * i
         cv2.circle(img, (margin + 6, y - 4), 5, c[::-1], -1, cv2.LINE_AA)
-        cv2.putText(img, label, (margin + 18, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.putText(img, "truth", (size - 70, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(
+            img, label, (margin + 18, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
+        )
+    cv2.putText(
+        img, "truth", (size - 70, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
+    )
     cv2.line(img, (size - 110, 36), (size - 78, 36), (0, 0, 0), 2)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(p), img):
-        raise OSError(f"could not write {p}")
-    return p
+    file = Path(path)
+    file.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(file), img):
+        raise OSError(f"could not write {file}")
+    return file

@@ -74,6 +74,10 @@ class PoseRegressionTask(DownstreamTask):
         scheduler: optional scheduler factory (overrides ``lr_step``/``lr_gamma``).
     """
 
+    t_mean: Tensor
+    t_std: Tensor
+    stats_ready: Tensor
+
     def __init__(
         self,
         encoder: nn.Module | str,
@@ -105,14 +109,18 @@ class PoseRegressionTask(DownstreamTask):
         if translation_mean is not None or translation_std is not None:
             if translation_mean is None or translation_std is None:
                 raise ValueError("give both translation_mean and translation_std, or neither")
-            self.set_translation_stats(torch.tensor(translation_mean), torch.tensor(translation_std))
+            self.set_translation_stats(
+                torch.tensor(translation_mean), torch.tensor(translation_std)
+            )
         self._val: list[tuple[Tensor, Tensor, Tensor, Tensor]] = []
 
     # ----------------------------------------------------------------- normalisation
     def set_translation_stats(self, mean: Tensor, std: Tensor) -> None:
         """Set the translation normalisation (``(3,)`` mean and standard deviation)."""
         if mean.shape != (3,) or std.shape != (3,):
-            raise ValueError(f"translation mean/std must be (3,), got {tuple(mean.shape)}, {tuple(std.shape)}")
+            raise ValueError(
+                f"translation mean/std must be (3,), got {tuple(mean.shape)}, {tuple(std.shape)}"
+            )
         self.t_mean.copy_(mean.float())
         self.t_std.copy_(std.float().clamp_min(self.min_std))
         self.stats_ready.fill_(True)
@@ -149,9 +157,20 @@ class PoseRegressionTask(DownstreamTask):
             raise FloatingPointError(f"non-finite pose loss at step {self.global_step} ({stage})")
         b = t_norm.shape[0]
         on_step = stage == "train"
-        self.log(f"{stage}/loss", total.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b, prog_bar=True)
-        self.log(f"{stage}/loss_t", l_t.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b)
-        self.log(f"{stage}/loss_q", l_q.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b)
+        self.log(
+            f"{stage}/loss",
+            total.detach(),
+            on_step=on_step,
+            on_epoch=not on_step,
+            batch_size=b,
+            prog_bar=True,
+        )
+        self.log(
+            f"{stage}/loss_t", l_t.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b
+        )
+        self.log(
+            f"{stage}/loss_q", l_q.detach(), on_step=on_step, on_epoch=not on_step, batch_size=b
+        )
         if stage == "train":
             self.log("train/s_x", self.loss.s_x.detach(), on_step=True, batch_size=b)
             self.log("train/s_q", self.loss.s_q.detach(), on_step=True, batch_size=b)
@@ -186,7 +205,9 @@ class PoseRegressionTask(DownstreamTask):
 
     def default_scheduler(self, optimizer: torch.optim.Optimizer) -> Any:
         """StepLR: multiply the learning rate by ``lr_gamma`` every ``lr_step`` epochs."""
-        return torch.optim.lr_scheduler.StepLR(optimizer, step_size=self.lr_step, gamma=self.lr_gamma)
+        return torch.optim.lr_scheduler.StepLR(
+            optimizer, step_size=self.lr_step, gamma=self.lr_gamma
+        )
 
 
 @register("downstream_task", "posenet")
@@ -259,9 +280,15 @@ def load_backbone_weights(net: nn.Module, path: str | Path) -> None:
     try:
         state = torch.load(p, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise CheckpointError(f"cannot read PoseNet weights {p}: {type(exc).__name__}: {exc}") from exc
+        raise CheckpointError(
+            f"cannot read PoseNet weights {p}: {type(exc).__name__}: {exc}"
+        ) from exc
     if isinstance(state, dict) and "state_dict" in state:
-        state = {k[len("encoder.") :]: v for k, v in state["state_dict"].items() if k.startswith("encoder.")}
+        state = {
+            k[len("encoder.") :]: v
+            for k, v in state["state_dict"].items()
+            if k.startswith("encoder.")
+        }
     if not isinstance(state, dict):
         raise CheckpointError(f"{p} does not hold a state dict")
     try:

@@ -50,6 +50,7 @@ from blindkit.downstream import (
 from blindkit.downstream.data import encode_dataset
 from blindkit.experiments.carpark_report import write_report
 from blindkit.models.vqvae2 import VQVAE2
+from blindkit.sim.carpark.layout import CarparkLayout
 from blindkit.sim.carpark.writer import CarparkData, write_pretrain, write_preview, write_run
 from blindkit.tasks import BlindTask, VQVAETask
 
@@ -95,19 +96,89 @@ class Preset:
 PRESETS: dict[str, Preset] = {
     # A 2-core CPU in under 30 minutes: 64 px, a frame every metre, short trainings.
     "small": Preset(
-        "small", 64, 0.5, 1.0, 2400, 4, 64, 32, 32, 256, 900, 16, 64, 256, 100, 40,
-        (16, 32, 64, 128), 256, 100, 25, 32, 3e-4, "bf16-mixed", "cpu", 1,
+        "small",
+        64,
+        0.5,
+        1.0,
+        2400,
+        4,
+        64,
+        32,
+        32,
+        256,
+        900,
+        16,
+        64,
+        256,
+        100,
+        40,
+        (16, 32, 64, 128),
+        256,
+        100,
+        25,
+        32,
+        3e-4,
+        "bf16-mixed",
+        "cpu",
+        1,
     ),
     # The full protocol for a GPU: 128 px, 2500-4000 frames per camera and run, the paper's
     # 100 (Table I) and 500 (Tables II/III) epochs at lr 1e-4.
     "paper": Preset(
-        "paper", 128, 0.1, 0.25, 40000, 12, 128, 32, 64, 512, 30000, 64, 128, 1024, 100, 500,
-        (64, 128, 256, 512), 2048, 100, 500, 64, 1e-4, "bf16-mixed", "auto", None,
+        "paper",
+        128,
+        0.1,
+        0.25,
+        40000,
+        12,
+        128,
+        32,
+        64,
+        512,
+        30000,
+        64,
+        128,
+        1024,
+        100,
+        500,
+        (64, 128, 256, 512),
+        2048,
+        100,
+        500,
+        64,
+        1e-4,
+        "bf16-mixed",
+        "auto",
+        None,
     ),
     # A seconds-long run of every stage, for the tests.
     "smoke": Preset(
-        "smoke", 32, 4.0, 6.0, 48, 2, 16, 8, 8, 32, 4, 8, 16, 32, 2, 2,
-        (8, 8, 16, 16), 32, 1, 1, 16, 1e-3, "32-true", "cpu", 1, floors=3,
+        "smoke",
+        32,
+        4.0,
+        6.0,
+        48,
+        2,
+        16,
+        8,
+        8,
+        32,
+        4,
+        8,
+        16,
+        32,
+        2,
+        2,
+        (8, 8, 16, 16),
+        32,
+        1,
+        1,
+        16,
+        1e-3,
+        "32-true",
+        "cpu",
+        1,
+        floors=3,
     ),
 }
 
@@ -136,7 +207,11 @@ def make_data(out: Path, p: Preset, seed: int) -> dict[str, Path]:
     base = CarparkData(size=p.size, floors=p.floors, seed=seed)
     floor_data = replace(base, spacing=p.floor_spacing)
     run_data = replace(base, spacing=p.run_spacing, floor_cues=True)
-    roots = {"floor": out / "data" / "crossfloor", "run": out / "data" / "crossrun", "pretrain": out / "data"}
+    roots = {
+        "floor": out / "data" / "crossfloor",
+        "run": out / "data" / "crossrun",
+        "pretrain": out / "data",
+    }
     for run in RUNS:
         write_run(roots["floor"], floor_data, run, ["centre"], only_floors=[1, 2])
         write_run(roots["run"], run_data, run, CAMERAS)
@@ -151,7 +226,10 @@ class _Pairs(Dataset[dict[str, Tensor]]):
     def __init__(self, root: Path) -> None:
         ds = OverlaySet(root)
         items = [ds[i] for i in range(len(ds))]
-        self.x = {k: torch.stack([(it[k] * 255).round().byte() for it in items]) for k in ("image", "overlay", "overlay_mask")}  # type: ignore[literal-required]
+        self.x = {
+            k: torch.stack([(it[k] * 255).round().byte() for it in items])
+            for k in ("image", "overlay", "overlay_mask")
+        }
 
     def __len__(self) -> int:
         return len(self.x["image"])
@@ -161,10 +239,17 @@ class _Pairs(Dataset[dict[str, Tensor]]):
 
 
 # --------------------------------------------------------------------------- encoders
-def train_encoder(blind: bool, pairs: Dataset[dict[str, Tensor]], p: Preset, seed: int, path: Path) -> Path:
+def train_encoder(
+    blind: bool, pairs: Dataset[dict[str, Tensor]], p: Preset, seed: int, path: Path
+) -> Path:
     """Train the car-blind (or non-blind) VQ-VAE-2 on the pairs; save a checkpoint."""
     pl.seed_everything(seed, workers=True, verbose=False)
-    net = VQVAE2(channels=p.vq_channels, res_channels=p.vq_res_channels, embed_dim=p.vq_embed_dim, num_codes=p.vq_codes)
+    net = VQVAE2(
+        channels=p.vq_channels,
+        res_channels=p.vq_res_channels,
+        embed_dim=p.vq_embed_dim,
+        num_codes=p.vq_codes,
+    )
     task = BlindTask(net=net, grid_size=0) if blind else VQVAETask(net=net, grid_size=0)
     g = torch.Generator().manual_seed(seed)
     loader = DataLoader(pairs, batch_size=p.vq_batch, shuffle=True, generator=g, drop_last=True)
@@ -176,12 +261,20 @@ def train_encoder(blind: bool, pairs: Dataset[dict[str, Tensor]], p: Preset, see
 
 
 # --------------------------------------------------------------------------- pose models
-def _fit(task: PoseRegressionTask, train: Dataset[Any], epochs: int, p: Preset, seed: int) -> PoseRegressionTask:
+def _fit(
+    task: PoseRegressionTask, train: Dataset[Any], epochs: int, p: Preset, seed: int
+) -> PoseRegressionTask:
     items = train.items if isinstance(train, LatentFrames) else train.poses  # type: ignore[attr-defined]
     t = items["translation"]
     task.set_translation_stats(t.mean(0), t.std(0))
     g = torch.Generator().manual_seed(seed)
-    loader = DataLoader(train, batch_size=p.pose_batch, shuffle=True, generator=g, drop_last=len(train) > p.pose_batch)
+    loader = DataLoader(
+        train,
+        batch_size=p.pose_batch,
+        shuffle=True,
+        generator=g,
+        drop_last=len(train) > p.pose_batch,  # type: ignore[arg-type]
+    )
     _trainer(p, max_epochs=epochs, limit_val_batches=0).fit(task, loader)
     return task.eval()
 
@@ -190,12 +283,17 @@ def fit_posenet(train: PoseFrames, epochs: int, p: Preset, seed: int) -> PoseReg
     """PoseNet from scratch on the training frames."""
     pl.seed_everything(seed, workers=True, verbose=False)
     task = PoseNetTask(
-        ResNetBackbone(widths=p.posenet_widths), hidden=p.posenet_hidden, lr=p.pose_lr, lr_step=max(1, epochs // 3)
+        ResNetBackbone(widths=p.posenet_widths),
+        hidden=p.posenet_hidden,
+        lr=p.pose_lr,
+        lr_step=max(1, epochs // 3),
     )
     return _fit(task, train, epochs, p, seed)
 
 
-def fit_head(ckpt: Path, train: LatentFrames, epochs: int, p: Preset, seed: int) -> PoseRegressionTask:
+def fit_head(
+    ckpt: Path, train: LatentFrames, epochs: int, p: Preset, seed: int
+) -> PoseRegressionTask:
     """A pose head on the frozen encoder of ``ckpt``, trained on its cached latents."""
     pl.seed_everything(seed, workers=True, verbose=False)
     channels = int(train.latents.shape[1])
@@ -205,7 +303,9 @@ def fit_head(ckpt: Path, train: LatentFrames, epochs: int, p: Preset, seed: int)
 
 
 @torch.no_grad()
-def predict(task: PoseRegressionTask, data: Dataset[Any], batch_size: int = 64) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+def predict(
+    task: PoseRegressionTask, data: Dataset[Any], batch_size: int = 64
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
     """``(pred_t, pred_q, true_t, true_q, floor)`` over ``data`` (images or latents)."""
     task.eval()
     out: list[tuple[Tensor, ...]] = []
@@ -217,24 +317,44 @@ def predict(task: PoseRegressionTask, data: Dataset[Any], batch_size: int = 64) 
 
 
 # --------------------------------------------------------------------------- the chain
-def run_experiment(out: Path, p: Preset, seed: int = 0, reuse_data: bool = False) -> dict[str, Any]:
-    """Run every stage of the experiment and write the report; returns ``results.json``."""
+def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> dict[str, Any]:
+    """Run every stage of the experiment and write the report; returns ``results.json``.
+
+    Args:
+        out: output folder.
+        p: the preset.
+        seed: seed of the data and of every training.
+        reuse: keep the data and encoder checkpoints already in ``out`` (for iterating on
+            the pose stage); the report says which stages were reused.
+    """
     t0 = time.perf_counter()
     if p.threads:
         torch.set_num_threads(p.threads)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
-    roots = {"floor": out / "data" / "crossfloor", "run": out / "data" / "crossrun", "pretrain": out / "data"}
-    if not (reuse_data and (out / "data" / "pretrain" / "manifest.json").is_file()):
+    roots = {
+        "floor": out / "data" / "crossfloor",
+        "run": out / "data" / "crossrun",
+        "pretrain": out / "data",
+    }
+    reused: list[str] = []
+    if reuse and (out / "data" / "pretrain" / "manifest.json").is_file():
+        reused.append("data")
+    else:
         _log("rendering data", t0)
         make_data(out, p, seed)
     timings["data"] = time.perf_counter() - t0
     pairs = _Pairs(roots["pretrain"] / "pretrain")
     ckpts = {}
     for name, blind in (("blind", True), ("nonblind", False)):
+        path = out / "encoders" / f"{name}.ckpt"
+        if reuse and path.is_file():
+            reused.append(f"encoder_{name}")
+            ckpts[name] = path
+            continue
         _log(f"training the {name} VQ-VAE-2 ({p.vq_steps} steps)", t0)
         s = time.perf_counter()
-        ckpts[name] = train_encoder(blind, pairs, p, seed, out / "encoders" / f"{name}.ckpt")
+        ckpts[name] = train_encoder(blind, pairs, p, seed, path)
         timings[f"encoder_{name}"] = time.perf_counter() - s
     # Frames of every sequence, and their latents under each frozen encoder.
     frames: dict[tuple[str, str, str], PoseFrames] = {}
@@ -247,7 +367,13 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse_data: bool = False
         enc = PoseRegressionTask(str(ckpt), PoseHead(2 * p.vq_embed_dim)).encoder
         latents[name] = {k: encode_dataset(v, enc) for k, v in frames.items()}
     _log("latents cached; training the pose models", t0)
-    results: dict[str, Any] = {"table1": {}, "table2": {}, "table3": {}, "rotation": {}}
+    results: dict[str, Any] = {
+        "table1": {},
+        "table2": {},
+        "table3": {},
+        "rotation": {},
+        "crossrun_detail": {},
+    }
     plots: dict[str, Any] = {}
 
     def data_for(model: str, key: tuple[str, str, str]) -> Dataset[Any]:
@@ -274,31 +400,52 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse_data: bool = False
         task = train(model, train_ds, p.head_epochs_floor, p.posenet_epochs_floor)
         row = {"training": pose_errors(*predict(task, train_ds)[:4]).summary()["median_t2d"]}
         for run in RUNS:
-            pt, pq, tt, tq, _ = predict(task, floors_subset(data_for(model, ("floor", run, "centre")), 1))
+            pt, pq, tt, tq, _ = predict(
+                task, floors_subset(data_for(model, ("floor", run, "centre")), 1)
+            )
             row[run] = pose_errors(pt, pq, tt, tq).summary()["median_t2d"]
-            plots.setdefault(f"crossfloor_{run}_floor1", {"truth": tt, "pred": {}})["pred"][model] = pt
+            plots.setdefault(f"crossfloor_{run}_floor1", {"truth": tt, "pred": {}})["pred"][
+                model
+            ] = pt
         results["table1"][model] = row
         _log(f"table I {model}: {json.dumps({k: round(v, 2) for k, v in row.items()})}", t0)
     # Tables II and III: cross-run, per camera.
     for model in MODELS:
         for cam in CAMERAS:
-            task = train(model, data_for(model, ("run", "D1T2", cam)), p.head_epochs_run, p.posenet_epochs_run)
+            task = train(
+                model,
+                data_for(model, ("run", "D1T2", cam)),
+                p.head_epochs_run,
+                p.posenet_epochs_run,
+            )
             for table, run in (("table2", "D1T1"), ("table3", "D2T1")):
                 pt, pq, tt, tq, fl = predict(task, data_for(model, ("run", run, cam)))
                 summ = pose_errors(pt, pq, tt, tq).summary()
                 results[table].setdefault(model, {})[cam] = summ["median_t"]
                 results["rotation"].setdefault(model, {})[f"{run}/{cam}"] = summ["median_rot"]
+                storey = ((pt[:, 2] - tt[:, 2]).abs() < 0.5 * CarparkLayout().floor_height).float()
+                results["crossrun_detail"].setdefault(model, {})[f"{run}/{cam}"] = {
+                    "median_t2d": summ["median_t2d"],
+                    "mean_t": summ["mean_t"],
+                    "floor_rate": float(storey.mean()),
+                }
                 if cam == "centre":
                     for k in sorted(set(fl.tolist())):
                         sel = fl == k
-                        entry = plots.setdefault(f"crossrun_{run}_centre_floor{k}", {"truth": tt[sel], "pred": {}})
+                        entry = plots.setdefault(
+                            f"crossrun_{run}_centre_floor{k}", {"truth": tt[sel], "pred": {}}
+                        )
                         entry["pred"][model] = pt[sel]
-            _log(f"tables II/III {model} {cam}: D1T1 {results['table2'][model][cam]:.2f} m, D2T1 {results['table3'][model][cam]:.2f} m", t0)
+            _log(
+                f"tables II/III {model} {cam}: D1T1 {results['table2'][model][cam]:.2f} m, D2T1 {results['table3'][model][cam]:.2f} m",
+                t0,
+            )
     timings["total"] = time.perf_counter() - t0
     meta = {
         "preset": asdict(p),
         "seed": seed,
         "timings_s": {k: round(v, 1) for k, v in timings.items()},
+        "reused": reused,
         "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}, {torch.get_num_threads()} thread(s)",
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "frames": {f"{k[0]}/{k[1]}/{k[2]}": len(v) for k, v in frames.items()},
@@ -325,18 +472,20 @@ def _materialise(ds: Dataset[Any]) -> Dataset[Any]:
 
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit experiment carpark``."""
-    ap = argparse.ArgumentParser(prog="blindkit experiment carpark", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="blindkit experiment carpark", description=__doc__.split("\n")[0]
+    )
     ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="protocol size")
     ap.add_argument("--out", type=Path, default=Path("runs/carpark"), help="output folder")
     ap.add_argument("--seed", type=int, default=0, help="seed of the data and of every training")
-    ap.add_argument("--reuse-data", action="store_true", help="keep data already rendered in --out")
+    ap.add_argument("--reuse", action="store_true", help="keep data and encoders already in --out")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
     args = ap.parse_args(list(argv))
     preset = PRESETS[args.preset]
     if args.threads is not None:
         preset = replace(preset, threads=args.threads)
     try:
-        doc = run_experiment(args.out, preset, args.seed, args.reuse_data)
+        doc = run_experiment(args.out, preset, args.seed, args.reuse)
     except (ValueError, OSError) as exc:
         print(f"blindkit experiment carpark: error: {exc}", file=sys.stderr)
         return 2

@@ -14,7 +14,11 @@ from blindkit.downstream.plot import plot_trajectories
 
 __all__ = ["PAPER", "target_check", "write_report"]
 
-ROW_NAMES = {"posenet": "PoseNet", "nonblind": "Non-blind VQ-VAE + head", "blind": "Car-blind VQ-VAE + head"}
+ROW_NAMES = {
+    "posenet": "PoseNet",
+    "nonblind": "Non-blind VQ-VAE + head",
+    "blind": "Car-blind VQ-VAE + head",
+}
 
 #: Median errors (m) reported in the paper (Tables I, II and III), for comparison only.
 PAPER: dict[str, dict[str, dict[str, float]]] = {
@@ -37,7 +41,11 @@ COLUMNS = {
     "table2": ["left", "right", "centre"],
     "table3": ["left", "right", "centre"],
 }
-UNSEEN = {"table1": ["D1T1", "D1T2", "D2T1"], "table2": COLUMNS["table2"], "table3": COLUMNS["table3"]}
+UNSEEN = {
+    "table1": ["D1T1", "D1T2", "D2T1"],
+    "table2": COLUMNS["table2"],
+    "table3": COLUMNS["table3"],
+}
 TITLES = {
     "table1": "Table I: cross-floor (train floor 2 of D1T1, centre camera); 2-D median error (m) on floor 1",
     "table2": "Table II: cross-run (train all floors of D1T2 per camera); 6-DoF median error (m) on D1T1",
@@ -64,7 +72,12 @@ def target_check(results: dict[str, Any], margin: float = 0.15) -> dict[str, dic
 
 def _table(table: str, results: dict[str, Any]) -> list[str]:
     cols = COLUMNS[table]
-    lines = [f"**{TITLES[table]}** — ours (paper)", "", "| | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    lines = [
+        f"**{TITLES[table]}** — ours (paper)",
+        "",
+        "| | " + " | ".join(cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
     for model, label in ROW_NAMES.items():
         if model not in results[table]:
             continue
@@ -74,16 +87,24 @@ def _table(table: str, results: dict[str, Any]) -> list[str]:
             paper = PAPER[table].get(model, {}).get(c)
             cells.append(f"{ours:.2f} ({paper:.2f})" if paper is not None else f"{ours:.2f} (—)")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return lines + [""]
+    return [*lines, ""]
 
 
-def write_report(out: Path, results: dict[str, Any], plots: dict[str, Any], meta: dict[str, Any]) -> dict[str, Any]:
+def write_report(
+    out: Path, results: dict[str, Any], plots: dict[str, Any], meta: dict[str, Any]
+) -> dict[str, Any]:
     """Write ``results.json``, ``results.md`` and ``plots/*.png``; return the JSON document."""
     check = target_check(results)
     files = []
     for name, entry in sorted(plots.items()):
-        preds = [(ROW_NAMES[m], entry["pred"][m]) for m in ("posenet", "nonblind", "blind") if m in entry["pred"]]
-        path = plot_trajectories(out / "plots" / f"{name}.png", entry["truth"], preds, title=name.replace("_", " "))
+        preds = [
+            (ROW_NAMES[m], entry["pred"][m])
+            for m in ("posenet", "nonblind", "blind")
+            if m in entry["pred"]
+        ]
+        path = plot_trajectories(
+            out / "plots" / f"{name}.png", entry["truth"], preds, title=name.replace("_", " ")
+        )
         files.append(str(path.relative_to(out)))
     doc = {"results": results, "target": check, "paper": PAPER, "plots": files, **meta}
     (out / "results.json").write_text(json.dumps(doc, indent=1))
@@ -91,7 +112,12 @@ def write_report(out: Path, results: dict[str, Any], plots: dict[str, Any], meta
     lines = [
         f"# Car-park localisation, preset `{meta['preset']['name']}`",
         "",
-        f"{meta['date']}; {meta['machine']}; total {meta['timings_s'].get('total', 0):.0f} s.",
+        f"{meta['date']}; {meta['machine']}; total {meta['timings_s'].get('total', 0):.0f} s"
+        + (
+            f" (reused from an earlier run: {', '.join(meta['reused'])})."
+            if meta.get("reused")
+            else "."
+        ),
         "",
         "Simulated car park (`blindkit.sim.carpark`), not the paper's private data: absolute errors",
         "are not comparable with the paper's; the ordering of the rows is what is reproduced.",
@@ -105,7 +131,24 @@ def write_report(out: Path, results: dict[str, Any], plots: dict[str, Any], meta
         if model in results["rotation"]:
             vals = ", ".join(f"{k} {v:.1f}" for k, v in results["rotation"][model].items())
             lines.append(f"- {label}: {vals}")
-    lines += ["", "Target (car-blind lowest on every unseen column, >= 15 % below both baselines):", ""]
+    lines += [
+        "",
+        "Cross-run detail: 2-D median error (m) / share of frames on the right storey:",
+        "",
+    ]
+    for model, label in ROW_NAMES.items():
+        det = results.get("crossrun_detail", {}).get(model)
+        if det:
+            vals = ", ".join(
+                f"{k} {v['median_t2d']:.2f} m / {100 * v['floor_rate']:.0f} %"
+                for k, v in det.items()
+            )
+            lines.append(f"- {label}: {vals}")
+    lines += [
+        "",
+        "Target (car-blind lowest on every unseen column, >= 15 % below both baselines):",
+        "",
+    ]
     for table, cols in check.items():
         cells = ", ".join(
             f"{c}: {'met' if v['met'] else ('lowest' if v['lowest'] else 'not lowest')} ({100 * v['reduction']:+.0f} %)"

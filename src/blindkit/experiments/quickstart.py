@@ -199,25 +199,43 @@ def _write_yaml(path: Path, doc: dict[str, Any], comment: str) -> Path:
 
 
 # --------------------------------------------------------------------------- training
-def fit(name: str, configs: Sequence[Path], root: Path, extra: Sequence[str], log: _Log) -> Path:
-    """Run ``blindkit fit --config quickstart --config ...``; returns the checkpoint."""
+def fit(
+    name: str, configs: Sequence[Path], root: Path, extra: Sequence[str], log: _Log
+) -> tuple[Path, int]:
+    """Run ``blindkit fit --config quickstart --config ...``; returns the checkpoint and its step.
+
+    ``root`` (the run's ``default_root_dir``) is emptied first, so the checkpoint found under it
+    is this run's.
+    """
+    from blindkit.checkpoint import load_checkpoint
     from blindkit.cli import main as blindkit_main
 
-    if (root / "checkpoints").exists():
-        shutil.rmtree(root / "checkpoints")
+    if root.exists():
+        shutil.rmtree(root)
     argv = ["fit", "--config", RECIPE]
     for c in configs:
         argv += ["--config", str(c)]
     argv += ["--trainer.default_root_dir", str(root), *extra]
     log(f"training the {name} encoder: blindkit {' '.join(argv)}")
     code = blindkit_main(argv)
-    ckpts = sorted((root / "checkpoints").glob("*.ckpt"), key=lambda q: q.stat().st_mtime)
+    ckpts = sorted(root.rglob("*.ckpt"), key=lambda q: q.stat().st_mtime)
     if code != 0 or not ckpts:
         raise QuickstartError(
-            f"training the {name} encoder failed (exit status {code}, checkpoints in "
-            f"{root / 'checkpoints'}: {len(ckpts)}); the lines above say why"
+            f"training the {name} encoder failed (exit status {code}, {len(ckpts)} checkpoints "
+            f"under {root}); the lines above say why"
         )
-    return ckpts[-1]
+    return ckpts[-1], int(load_checkpoint(ckpts[-1]).get("global_step", -1))
+
+
+def recipe_max_steps(configs: Sequence[Path]) -> int | None:
+    """``trainer.max_steps`` of ``recipes/quickstart.yaml`` merged with ``configs``."""
+    from blindkit.recipe import load_recipe, merge
+
+    merged: dict[str, Any] = {}
+    for r in [RECIPE, *map(str, configs)]:
+        merged = merge(merged, load_recipe(r))
+    steps = (merged.get("trainer") or {}).get("max_steps")
+    return None if steps is None or int(steps) < 0 else int(steps)
 
 
 # --------------------------------------------------------------------------- the chain
@@ -233,7 +251,7 @@ def run_quickstart(
     from blindkit.evaluation import evaluate
     from blindkit.recipe import load_recipe
 
-    log = _Log()
+    log, cpu0 = _Log(), time.process_time()
     if threads:
         torch.set_num_threads(threads)
     out.mkdir(parents=True, exist_ok=True)
@@ -245,7 +263,9 @@ def run_quickstart(
     s = time.perf_counter()
     splits = make_data(out, p, seed, force_data, log)
     stage("data", s)
-    min_area = float(load_recipe(RECIPE)["data"]["init_args"]["sources"][0]["init_args"]["min_area"])
+    min_area = float(
+        load_recipe(RECIPE)["data"]["init_args"]["sources"][0]["init_args"]["min_area"]
+    )
     min_area = min_area * (p.size / 64) ** 2  # the recipe's value is for 64 px frames
     preset_cfg = (
         [_write_yaml(out / "recipe_preset.yaml", p.recipe, f"preset {p.name}")] if p.recipe else []
@@ -258,11 +278,20 @@ def run_quickstart(
     configs = [*preset_cfg, train_cfg]
     extra = ["--seed_everything", str(seed)]
     ckpts: dict[str, Path] = {}
+    steps: dict[str, int] = {}
+    want = recipe_max_steps(configs)
     for name, model in (("blind", []), ("nonblind", ["--model", "vqvae"])):
         s = time.perf_counter()
-        ckpts[name] = fit(name, configs, out / "train" / name, [*model, *extra], log)
+        ckpts[name], steps[name] = fit(name, configs, out / "train" / name, [*model, *extra], log)
         stage(f"train_{name}", s)
-        log(f"{name} checkpoint: {ckpts[name]} ({timings[f'train_{name}']:.0f} s)")
+        log(
+            f"{name} checkpoint: {ckpts[name]}, step {steps[name]} ({timings[f'train_{name}']:.0f} s)"
+        )
+        if want is not None and steps[name] != want:
+            raise QuickstartError(
+                f"the {name} training stopped at step {steps[name]} of {want} ({ckpts[name]}); "
+                "was it interrupted (Lightning stops gracefully on SIGTERM)? Run again"
+            )
 
     s = time.perf_counter()
     set_dir = out / "overlay_set"
@@ -282,20 +311,31 @@ def run_quickstart(
         make_overlay_set(dm, set_dir, p.overlay_set_n, seed, overwrite=True, progress=True)
     stage("overlay_set", s)
 
+    def score(images: Path, where: Path) -> dict[str, Any]:
+        return evaluate(
+            ckpts["blind"],
+            images,
+            baseline_ckpt=ckpts["nonblind"],
+            out_dir=where,
+            batch_size=p.eval_batch,
+            progress=True,
+        )
+
     s = time.perf_counter()
     log("evaluating on the overlay set (pasted cars) against the baselines")
-    common = dict(baseline_ckpt=ckpts["nonblind"], batch_size=p.eval_batch, progress=True)
-    metrics = evaluate(ckpts["blind"], set_dir, out_dir=out, **common)  # type: ignore[arg-type]
+    metrics = score(set_dir, out)
     log("evaluating on the held-out rendered pairs (cars rendered in the scene)")
-    rendered = evaluate(ckpts["blind"], splits["heldout"], out_dir=out / "rendered", **common)  # type: ignore[arg-type]
+    rendered = score(splits["heldout"], out / "rendered")
     stage("evaluate", s)
     timings["total"] = round(time.perf_counter() - log.t0, 1)
+    timings["cpu"] = round(time.process_time() - cpu0, 1)  # what one free core would take
     summary = {
         "preset": {k: v for k, v in asdict(p).items() if k != "recipe"},
         "seed": seed,
         "threads": torch.get_num_threads(),
         "timings_s": timings,
         "checkpoints": {k: str(v) for k, v in ckpts.items()},
+        "steps": steps,
         "configs": [str(c) for c in configs],
         "overlay_set": str(set_dir),
         "overlay_set_images": len(OverlaySet(set_dir)),
@@ -334,7 +374,8 @@ def _print_headline(summary: dict[str, Any], out: Path) -> None:
             f"  probe accuracy (50% = blind): blind {format_probe(h['probe_blind'])}, "
             f"non-blind {format_probe(h['probe_nonblind'])}"
         )
-    print(f"\ntotal {summary['timings_s']['total']:.0f} s; report: {out / 'report.md'}")
+    t = summary["timings_s"]
+    print(f"\ntotal {t['total']:.0f} s wall, {t['cpu']:.0f} s CPU; report: {out / 'report.md'}")
 
 
 def main(argv: Sequence[str]) -> int:

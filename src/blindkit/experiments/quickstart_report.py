@@ -77,7 +77,7 @@ def _headline_rows(title: str, h: dict[str, Any]) -> list[str]:
 
 def render_quickstart_report(summary: dict[str, Any], evaluation_report: str) -> str:
     """The Markdown of ``report.md``: the run, the headline, then the evaluation report."""
-    p, t = summary["preset"], summary["timings_s"]
+    p, t, steps = summary["preset"], summary["timings_s"], summary["steps"]
     h, r = summary["headline"], summary["rendered_headline"]
     verdict = "beats" if h["blind_beats_telea"] else "does not beat"
     lines = [
@@ -94,9 +94,10 @@ def render_quickstart_report(summary: dict[str, Any], evaluation_report: str) ->
         f"split of {p['eval_pairs']} views from another seed (other cars, light, lamps).",
         f"2. **Training** through `blindkit fit --config quickstart` with "
         f"{', '.join(f'`{c}`' for c in summary['configs'])}: the pretraining split read by the "
-        "`coco` source (car cut-outs and natural frames) and an `image-folder` of the car-free "
-        f"frames (backgrounds). Car-blind `BlindTask` ({t['train_blind']:.0f} s), then the "
-        f"non-blind `VQVAETask` trained identically with `--model vqvae` ({t['train_nonblind']:.0f} s).",
+        "`coco` source (car cut-outs and natural frames from the frames with cars, backgrounds "
+        f"from the car-free frames). Car-blind `BlindTask` ({steps['blind']} steps, "
+        f"{t['train_blind']:.0f} s), then the non-blind `VQVAETask` trained identically with "
+        f"`--model vqvae` ({steps['nonblind']} steps, {t['train_nonblind']:.0f} s).",
         f"3. **Overlay set** ({t['overlay_set']:.0f} s): {summary['overlay_set_images']} fixed "
         f"samples from the held-out split only, one pasted car each (`{summary['overlay_set']}`).",
         f"4. **Evaluation** ({t['evaluate']:.0f} s) against identity, OpenCV Telea and "
@@ -104,7 +105,8 @@ def render_quickstart_report(summary: dict[str, Any], evaluation_report: str) ->
         "the held-out rendered pairs, where the cars are rendered in the scene and M is every "
         "car pixel ([rendered/report.md](rendered/report.md)).",
         "",
-        f"Total {t['total']:.0f} s.",
+        f"Total {t['total']:.0f} s wall clock, {t['cpu']:.0f} s of CPU time (the process's user "
+        "plus system time: about the wall clock on a free core with one torch thread).",
         "",
         "## Headline",
         "",

@@ -23,7 +23,14 @@ from torch import Tensor
 
 from blindkit.data import ClassSet
 from blindkit.data.errors import DataError
-from blindkit.data.source import BadSampleLog, ImageRef, ObjectRef, Source, SourceIndex, crop_to_mask
+from blindkit.data.source import (
+    BadSampleLog,
+    ImageRef,
+    ObjectRef,
+    Source,
+    SourceIndex,
+    crop_to_mask,
+)
 from blindkit.registry import register
 
 __all__ = ["TEXTURES", "ProceduralOccluders", "Texture", "occluder"]
@@ -32,7 +39,9 @@ Texture = Literal["flat", "stripes", "checker", "noise", "gradient"]
 TEXTURES: tuple[Texture, ...] = ("flat", "stripes", "checker", "noise", "gradient")
 
 
-def _texture(kind: str, size: int, c1: np.ndarray, c2: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+def _texture(
+    kind: str, size: int, c1: np.ndarray, c2: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
     theta = rng.uniform(0.0, math.pi)
     period = rng.uniform(3.0, max(4.0, size / 4))
     yy, xx = np.mgrid[0:size, 0:size].astype(np.float32)
@@ -73,7 +82,8 @@ def occluder(
     """
     rng = np.random.default_rng([seed, index])
     n = int(rng.integers(vertices[0], vertices[1] + 1))
-    angles = np.sort(rng.uniform(0, 2 * math.pi, n))
+    step = 2 * math.pi / n  # evenly spread vertices, jittered: star-shaped, never a sliver
+    angles = rng.uniform(0, 2 * math.pi) + step * (np.arange(n) + rng.uniform(-0.35, 0.35, n))
     radii = size / 2 * rng.uniform(0.45, 0.95, n)
     c = (size - 1) / 2
     pts = np.stack([c + radii * np.cos(angles), c + radii * np.sin(angles)], 1)
@@ -124,7 +134,9 @@ class ProceduralOccluders(Source):
         if count < 1 or size < 8:
             raise ValueError(f"count must be >= 1 and size >= 8, got {count} and {size}")
         if not 3 <= vertices[0] <= vertices[1]:
-            raise ValueError(f"vertices must be [min, max] with 3 <= min <= max, got {list(vertices)}")
+            raise ValueError(
+                f"vertices must be [min, max] with 3 <= min <= max, got {list(vertices)}"
+            )
         bad = [t for t in textures if t not in TEXTURES]
         if bad or not textures:
             raise ValueError(f"unknown textures {bad}; choose from {', '.join(TEXTURES)}")
@@ -144,8 +156,14 @@ class ProceduralOccluders(Source):
         return index
 
     def load_image(self, ref: ImageRef) -> Tensor:
-        return occluder(int(ref.image_id), self.size, self.vertices, self.textures, self.brightness, self.seed)[0]
+        return occluder(
+            int(ref.image_id), self.size, self.vertices, self.textures, self.brightness, self.seed
+        )[0]
 
-    def load_objects(self, ref: ImageRef, objects: Sequence[ObjectRef]) -> list[tuple[Tensor, Tensor]]:
-        rgb, mask = occluder(int(ref.image_id), self.size, self.vertices, self.textures, self.brightness, self.seed)
+    def load_objects(
+        self, ref: ImageRef, objects: Sequence[ObjectRef]
+    ) -> list[tuple[Tensor, Tensor]]:
+        rgb, mask = occluder(
+            int(ref.image_id), self.size, self.vertices, self.textures, self.brightness, self.seed
+        )
         return [crop_to_mask(rgb, mask, f"{self.name}: occluder {ref.image_id}")] * len(objects)

@@ -51,7 +51,9 @@ class SequenceFrames:
             return
         out = []
         for s in range(0, len(self.frames), batch_size):
-            images = torch.stack([self.frames[i]["image"] for i in range(s, min(s + batch_size, len(self)))])
+            images = torch.stack(
+                [self.frames[i]["image"] for i in range(s, min(s + batch_size, len(self)))]
+            )
             out.append(encode(images).half().cpu())
         self.latents = torch.cat(out)
 
@@ -69,7 +71,9 @@ class PlacePairs(Dataset[dict[str, Any]]):
 
     def __init__(self, sequences: list[SequenceFrames], radius: float) -> None:
         if len(sequences) < 2:
-            raise ValueError("place pairs need at least two training sequences (runs) to pair across")
+            raise ValueError(
+                "place pairs need at least two training sequences (runs) to pair across"
+            )
         self.sequences = sequences
         self.pairs: list[tuple[int, int, int, int]] = []
         for a, sa in enumerate(sequences):
@@ -157,7 +161,12 @@ class PlaceDataModule(pl.LightningDataModule):
             raise ValueError(f"PlaceDataModule needs at least two training sequences, got {train}")
         if not queries:
             raise ValueError("PlaceDataModule needs at least one query sequence")
-        self.root, self.train, self.database, self.queries = root, list(train), database, list(queries)
+        self.root, self.train, self.database, self.queries = (
+            root,
+            list(train),
+            database,
+            list(queries),
+        )
         self.floors, self.pair_radius = floors, pair_radius
         self.batch_size, self.eval_batch_size = batch_size, eval_batch_size or batch_size
         self.num_workers, self.in_memory = num_workers, in_memory
@@ -167,13 +176,17 @@ class PlaceDataModule(pl.LightningDataModule):
 
     def _seq(self, name: str) -> SequenceFrames:
         if name not in self._sequences:
-            self._sequences[name] = SequenceFrames(PoseFrames(self.root, name, self.floors, self.in_memory))
+            self._sequences[name] = SequenceFrames(
+                PoseFrames(self.root, name, self.floors, self.in_memory)
+            )
         return self._sequences[name]
 
     def setup(self, stage: str | None = None) -> None:
         if self.train_set is None:
             self.train_set = PlacePairs([self._seq(s) for s in self.train], self.pair_radius)
-            self.eval_set = PlaceQueries(self._seq(self.database), [self._seq(q) for q in self.queries])
+            self.eval_set = PlaceQueries(
+                self._seq(self.database), [self._seq(q) for q in self.queries]
+            )
 
     def cache_latents(self, encode: Callable[[Tensor], Tensor]) -> None:
         """Encode every frame once (a frozen encoder gives the same latent every epoch)."""
@@ -195,7 +208,9 @@ class PlaceDataModule(pl.LightningDataModule):
     def val_dataloader(self) -> DataLoader[dict[str, Any]]:
         self.setup()
         assert self.eval_set is not None
-        return DataLoader(self.eval_set, batch_size=self.eval_batch_size, num_workers=self.num_workers)
+        return DataLoader(
+            self.eval_set, batch_size=self.eval_batch_size, num_workers=self.num_workers
+        )
 
     def test_dataloader(self) -> DataLoader[dict[str, Any]]:
         return self.val_dataloader()

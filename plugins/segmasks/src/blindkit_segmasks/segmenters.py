@@ -26,8 +26,10 @@ class Segmenter(ABC):
 
 
 class ColourRange(Segmenter):
-    """Pixels whose RGB lies inside a box: a class of known colour (high-visibility vests,
-    traffic cones), chroma-keyed props, or a class in rendered or generated data.
+    """Pixels whose RGB lies inside a box.
+
+    For a class of known colour (high-visibility vests, traffic cones), chroma-keyed props,
+    or a class in rendered or generated data.
 
     Args:
         lower: smallest R, G, B (``[0, 1]``).
@@ -41,8 +43,14 @@ class ColourRange(Segmenter):
     """
 
     def __init__(self, lower: list[float], upper: list[float]) -> None:
-        if len(lower) != 3 or len(upper) != 3 or any(a > b for a, b in zip(lower, upper, strict=True)):
-            raise ValueError(f"lower and upper must be 3 values with lower <= upper, got {lower}, {upper}")
+        if (
+            len(lower) != 3
+            or len(upper) != 3
+            or any(a > b for a, b in zip(lower, upper, strict=True))
+        ):
+            raise ValueError(
+                f"lower and upper must be 3 values with lower <= upper, got {lower}, {upper}"
+            )
         self.lower, self.upper = list(lower), list(upper)
 
     def __repr__(self) -> str:

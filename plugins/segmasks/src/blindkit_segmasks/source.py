@@ -22,7 +22,15 @@ from blindkit.data.cutouts import progress_bar
 from blindkit.data.errors import DataError, EmptySplitError, MaskError
 from blindkit.data.folders import list_images
 from blindkit.data.io import read_mask, write_png
-from blindkit.data.source import BadSampleLog, ImageRef, ObjectRef, Source, SourceIndex, crop_to_mask, relative_key
+from blindkit.data.source import (
+    BadSampleLog,
+    ImageRef,
+    ObjectRef,
+    Source,
+    SourceIndex,
+    crop_to_mask,
+    relative_key,
+)
 from blindkit.registry import register
 from blindkit_segmasks.segmenters import Segmenter
 
@@ -80,7 +88,9 @@ class SegmenterMasks(Source):
             with torch.no_grad():
                 out = torch.as_tensor(self.segmenter(image))
         except Exception as exc:
-            raise MaskError(f"{where}: segmenter {self.segmenter!r} failed: {type(exc).__name__}: {exc}") from None
+            raise MaskError(
+                f"{where}: segmenter {self.segmenter!r} failed: {type(exc).__name__}: {exc}"
+            ) from None
         h, w = int(image.shape[1]), int(image.shape[2])
         if out.ndim == 3 and out.shape[0] == 1:
             out = out[0]
@@ -135,7 +145,7 @@ class SegmenterMasks(Source):
                 index.backgrounds.append(ref)
                 continue
             index.naturals.append(ref)
-            n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+            n, _, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
             for k in range(1, n):
                 area = float(stats[k, cv2.CC_STAT_AREA])
                 if area >= self.min_area:
@@ -162,10 +172,14 @@ class SegmenterMasks(Source):
     def load_class_mask(self, ref: ImageRef, size: tuple[int, int]) -> Tensor:
         mask = self._mask_of(ref)
         if mask.shape != size:
-            raise MaskError(f"{self.name}: mask of {ref.path} is {mask.shape} but the image is {size}")
+            raise MaskError(
+                f"{self.name}: mask of {ref.path} is {mask.shape} but the image is {size}"
+            )
         return torch.from_numpy(mask.astype(np.float32))[None]
 
-    def load_objects(self, ref: ImageRef, objects: Sequence[ObjectRef]) -> list[tuple[Tensor, Tensor]]:
+    def load_objects(
+        self, ref: ImageRef, objects: Sequence[ObjectRef]
+    ) -> list[tuple[Tensor, Tensor]]:
         image = self.load_image(ref)
         mask = self._mask_of(ref)
         _, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)

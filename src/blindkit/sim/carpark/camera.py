@@ -20,8 +20,8 @@ from blindkit.downstream.pose import matrix_from_ypr, matrix_to_quat, rot_z
 from blindkit.sim.carpark.scene import SimError
 
 __all__ = [
-    "DEFAULT_RIG",
     "BODY_TO_CV",
+    "DEFAULT_RIG",
     "CameraBatch",
     "PinholeCamera",
     "camera_batch",
@@ -54,7 +54,9 @@ class PinholeCamera:
     def intrinsics(self, width: int, height: int) -> tuple[float, float, float, float]:
         """``(fx, fy, cx, cy)`` in pixels for a ``width x height`` image (square pixels)."""
         if not 1.0 < self.hfov_deg < 179.0:
-            raise SimError(f"camera {self.name!r}: hfov_deg must be in (1, 179), got {self.hfov_deg}")
+            raise SimError(
+                f"camera {self.name!r}: hfov_deg must be in (1, 179), got {self.hfov_deg}"
+            )
         f = (width / 2) / math.tan(math.radians(self.hfov_deg) / 2)
         return (f, f, width / 2, height / 2)
 
@@ -155,8 +157,12 @@ def camera_batch(
 
 
 def world_poses(cams: CameraBatch, map_yaw_deg: float = 45.0) -> tuple[Tensor, Tensor]:
-    """Camera poses in the world (map) frame: ``(F, 3)`` positions and ``(F, 4)`` unit
-    quaternions ``(w, x, y, z)`` with ``w >= 0`` of the body-to-world rotation."""
+    """Camera poses in the world (map) frame.
+
+    Returns:
+        ``(F, 3)`` positions and ``(F, 4)`` unit quaternions ``(w, x, y, z)``, ``w >= 0``, of
+        the camera-body-to-world rotations.
+    """
     turn = rot_z(torch.tensor(math.radians(map_yaw_deg), dtype=cams.position.dtype))
     pos = cams.position @ turn.T
     quat = matrix_to_quat(turn @ cams.body_rotation())

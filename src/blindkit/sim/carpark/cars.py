@@ -146,9 +146,10 @@ def draw_parking(
 def perturb_parking(
     layout: CarparkLayout, cars: list[ParkedCar], seed: int, churn: float = 0.1
 ) -> list[ParkedCar]:
-    """A run's cars: each car leaves with probability ``churn``; empty bays fill at the rate
-    that keeps the occupancy steady. Cars that stay keep their identity and place (a car
-    that left may be replaced in the same bay by a new one).
+    """A run's cars: each car leaves with probability ``churn``.
+
+    Empty bays fill at the rate that keeps the occupancy steady. Cars that stay keep their
+    identity and place (a car that left may be replaced in the same bay by a new one).
     """
     if not 0.0 <= churn <= 1.0:
         raise ValueError(f"churn must be in [0, 1], got {churn}")
@@ -204,7 +205,9 @@ def car_boxes(layout: CarparkLayout, car: ParkedCar, instance: int) -> list[Box]
         c: tuple[float, float, float],
     ) -> None:
         ya, yb = span(*u)
-        out.append(Box((xc - half, ya, z0 + z[0]), (xc + half, yb, z0 + z[1]), mat, c, instance, car.floor))
+        out.append(
+            Box((xc - half, ya, z0 + z[0]), (xc + half, yb, z0 + z[1]), mat, c, instance, car.floor)
+        )
 
     add((0.0, s.length), hw, s.body_z, Material.CAR_BODY, col)
     if s.van:
@@ -212,7 +215,13 @@ def car_boxes(layout: CarparkLayout, car: ParkedCar, instance: int) -> list[Box]
         add(s.cabin, hw - 0.06, (s.body_z[1], s.cabin_top), Material.CAR_GLASS, glass)
     else:
         add(s.cabin, hw - 0.08, (s.body_z[1], s.cabin_top), Material.CAR_GLASS, glass)
-        add((s.cabin[0] + 0.12, s.cabin[1] - 0.12), hw - 0.12, (s.cabin_top, s.cabin_top + 0.05), Material.CAR_BODY, col)
+        add(
+            (s.cabin[0] + 0.12, s.cabin[1] - 0.12),
+            hw - 0.12,
+            (s.cabin_top, s.cabin_top + 0.05),
+            Material.CAR_BODY,
+            col,
+        )
     r = 0.31
     for a in (0.85, s.length - 0.9):
         add((a - r, a + r), hw + 0.015, (0.0, 2 * r), Material.TYRE, tyre)

@@ -69,7 +69,9 @@ class CocoWriter:
 
     def add_image(self, image_id: int, file_name: str, height: int, width: int) -> None:
         """Add an image entry without annotations (a car-free background)."""
-        self.images.append({"id": image_id, "file_name": file_name, "height": height, "width": width})
+        self.images.append(
+            {"id": image_id, "file_name": file_name, "height": height, "width": width}
+        )
 
     def add(self, image_id: int, file_name: str, instance: Tensor, track: dict[int, int]) -> None:
         """Add one image and the cars of its ``(H, W)`` instance-id map."""
@@ -141,7 +143,9 @@ def preview_grid(rows: Sequence[tuple[str, Tensor, Tensor]], path: Path, pad: in
         cv2.putText(head, label, (2, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
         tiles.append(np.concatenate([head, arr, np.full((pad, arr.shape[1], 3), 255, np.uint8)]))
     width = max(t.shape[1] for t in tiles)
-    tiles = [np.pad(t, ((0, 0), (0, width - t.shape[1]), (0, 0)), constant_values=255) for t in tiles]
+    tiles = [
+        np.pad(t, ((0, 0), (0, width - t.shape[1]), (0, 0)), constant_values=255) for t in tiles
+    ]
     path.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(tiles), cv2.COLOR_RGB2BGR)):
         raise OSError(f"could not write {path}")

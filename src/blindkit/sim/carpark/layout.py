@@ -23,10 +23,24 @@ hole over the ramp zone and the ceiling of floor ``k`` has one where ramp ``k`` 
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from enum import IntEnum
 
-__all__ = ["Box", "CarparkLayout", "Material", "static_geometry"]
+__all__ = ["ZONE_COLOURS", "Box", "CarparkLayout", "Material", "landmarks", "static_geometry"]
+
+#: Paint of the pillar columns' zone bands, west to east (real car parks letter and colour
+#: their zones so that drivers find their car; it also makes positions recognisable).
+ZONE_COLOURS: tuple[tuple[float, float, float], ...] = (
+    (0.80, 0.10, 0.10),
+    (0.10, 0.25, 0.75),
+    (0.85, 0.70, 0.05),
+    (0.10, 0.55, 0.25),
+    (0.55, 0.15, 0.60),
+    (0.90, 0.45, 0.05),
+    (0.05, 0.60, 0.65),
+    (0.60, 0.40, 0.20),
+)
 
 
 class Material(IntEnum):
@@ -45,6 +59,7 @@ class Material(IntEnum):
     TYRE = 10
     CORE = 11
     GROUND = 12
+    SIGN = 13
 
 
 @dataclass(frozen=True)
@@ -123,7 +138,10 @@ class CarparkLayout:
     def aisles(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """``(y0, y1)`` of aisle 1 (south) and aisle 2 (north)."""
         h = self.aisle_width / 2
-        return (self.aisle_y[0] - h, self.aisle_y[0] + h), (self.aisle_y[1] - h, self.aisle_y[1] + h)
+        return (self.aisle_y[0] - h, self.aisle_y[0] + h), (
+            self.aisle_y[1] - h,
+            self.aisle_y[1] + h,
+        )
 
     @property
     def bay_rows(self) -> list[tuple[float, float, int]]:
@@ -150,20 +168,20 @@ class CarparkLayout:
 
     @property
     def core_x(self) -> tuple[float, float]:
-        """x range of the stair core."""
+        """X range of the stair core."""
         x1 = self.width - self.ramp_width
         return (x1 - self.core_width, x1)
 
     @property
     def pillar_x(self) -> list[float]:
-        """x of the pillar columns (on bay lines every ``pillar_every`` bays)."""
+        """X of the pillar columns (on bay lines every ``pillar_every`` bays)."""
         step = self.pillar_every * self.bay_width
         n = self.bays_per_row // self.pillar_every
         return [self.bay_x0 + i * step for i in range(n + 1)]
 
     @property
     def pillar_y(self) -> list[float]:
-        """y of the pillar rows: inside the outer rows' front ends, and between the middle rows."""
+        """Y of the pillar rows: inside the outer rows' front ends, and between the middle rows."""
         (a0, a1), (b0, b1) = self.aisles
         inset = self.pillar_size / 2 + 0.05
         return [a0 - inset, 0.5 * (a1 + b0), b1 + inset]
@@ -186,11 +204,11 @@ def _wall_x(
     z0, ch = layout.floor_z(k), layout.ceiling
     out: list[Box] = []
     if not openings:
-        for xa, xb in zip(xs[:-1], xs[1:], strict=True):
+        for xa, xb in itertools.pairwise(xs):
             out.append(Box((xa, y0, z0), (xb, y1, z0 + ch), Material.WALL, floor=k))
         return out
     p = layout.pillar_size / 2
-    for xa, xb in zip(xs[:-1], xs[1:], strict=True):
+    for xa, xb in itertools.pairwise(xs):
         out.append(Box((xa, y0, z0), (xb, y1, z0 + 1.05), Material.WALL, floor=k))
         out.append(Box((xa, y0, z0 + ch - 0.45), (xb, y1, z0 + ch), Material.WALL, floor=k))
     for x in xs:
@@ -215,6 +233,47 @@ def _wall_y(
         )
         for b in swapped
     ]
+
+
+def landmarks(layout: CarparkLayout, k: int) -> list[Box]:
+    """Static fittings that make places recognisable (identical on every floor).
+
+    Hanging signs over the aisles, red fire points on some pillars, a ticket machine by the
+    stair core, and service pipes that run along part of the ceiling. Like the zone colours
+    of the pillars (a texture), they stop the plan from repeating every pillar spacing.
+    """
+    z0, ch, lay = layout.floor_z(k), layout.ceiling, layout
+    (a0, a1), (b0, b1) = lay.aisles
+    x0 = lay.bay_x0
+    out: list[Box] = []
+    sign_z = (z0 + ch - 0.95, z0 + ch - 0.55)
+    signs = [  # (x, aisle centre, colour): each aisle gets its own sequence
+        (x0 + 5.0, lay.aisle_y[0], (0.05, 0.55, 0.20)),
+        (x0 + 24.0, lay.aisle_y[0], (0.10, 0.25, 0.80)),
+        (x0 + 35.0, lay.aisle_y[0], (0.95, 0.95, 0.95)),
+        (x0 + 12.0, lay.aisle_y[1], (0.85, 0.75, 0.05)),
+        (x0 + 30.0, lay.aisle_y[1], (0.05, 0.55, 0.20)),
+    ]
+    for x, y, col in signs:
+        out.append(Box((x - 0.8, y - 0.05, sign_z[0]), (x + 0.8, y + 0.05, sign_z[1]), Material.SIGN, col, floor=k))
+    xc = lay.cross_aisle / 2
+    ym = 0.5 * (a1 + b0)
+    out.append(Box((xc - 0.05, ym - 0.8, sign_z[0]), (xc + 0.05, ym + 0.8, sign_z[1]), Material.SIGN, (0.80, 0.10, 0.10), floor=k))
+    # Fire points: red cabinets on the aisle faces of a few pillars.
+    p = lay.pillar_size / 2
+    px, py = lay.pillar_x, lay.pillar_y
+    for i, j, side in ((1, 0, 1), (4, 0, 1), (2, 2, -1), (5, 2, -1), (3, 1, 1)):
+        x, y = px[i], py[j]
+        ya, yb = (y + p, y + p + 0.15) if side > 0 else (y - p - 0.15, y - p)
+        out.append(Box((x - 0.25, ya, z0 + 0.8), (x + 0.25, yb, z0 + 1.5), Material.SIGN, (0.75, 0.05, 0.04), floor=k))
+    # A ticket machine beside the stair core, on the aisle-1 side.
+    cx0 = lay.core_x[0]
+    out.append(Box((cx0 - 1.4, a1 + 0.1, z0), (cx0 - 0.8, a1 + 0.6, z0 + 1.7), Material.SIGN, (0.15, 0.30, 0.55), floor=k))
+    # Service pipes along part of the ceiling (their ends are landmarks too).
+    pz = (z0 + ch - 0.35, z0 + ch - 0.2)
+    out.append(Box((0.5, a0 - 1.2, pz[0]), (0.55 * lay.width, a0 - 1.05, pz[1]), Material.BEAM, floor=k))
+    out.append(Box((0.35 * lay.width, b1 + 1.05, pz[0]), (lay.width - 0.5, b1 + 1.2, pz[1]), Material.BEAM, floor=k))
+    return out
 
 
 def static_geometry(layout: CarparkLayout, k: int) -> list[Box]:
@@ -244,11 +303,11 @@ def static_geometry(layout: CarparkLayout, k: int) -> list[Box]:
     bz0, bw = z0 + ch - lay.beam_depth, 0.2
     ys = [0.0, *lay.pillar_y, lay.depth]
     for x in lay.pillar_x:
-        for ya, yb in zip(ys[:-1], ys[1:], strict=True):
+        for ya, yb in itertools.pairwise(ys):
             boxes.append(Box((x - bw, ya, bz0), (x + bw, yb, z0 + ch), Material.BEAM, floor=k))
     xs = [0.0, *lay.pillar_x, cx0]
     ymid = lay.pillar_y[1]
-    for xa, xb in zip(xs[:-1], xs[1:], strict=True):
+    for xa, xb in itertools.pairwise(xs):
         boxes.append(Box((xa, ymid - bw, bz0), (xb, ymid + bw, z0 + ch), Material.BEAM, floor=k))
     # Ceiling lights: tubes along the aisle centre lines and down the cross aisle.
     n = int(lay.width // lay.light_spacing)
@@ -256,10 +315,15 @@ def static_geometry(layout: CarparkLayout, k: int) -> list[Box]:
     for y in lay.aisle_y:
         for i in range(n):
             x = (i + 0.5) * lay.width / n
-            boxes.append(Box((x - 0.6, y - 0.07, lz0), (x + 0.6, y + 0.07, lz1), Material.LIGHT, floor=k))
+            boxes.append(
+                Box((x - 0.6, y - 0.07, lz0), (x + 0.6, y + 0.07, lz1), Material.LIGHT, floor=k)
+            )
     x = lay.cross_aisle / 2
     for y in (a1 + 2.5, 0.5 * (a1 + b0), b0 - 2.5):
-        boxes.append(Box((x - 0.07, y - 0.6, lz0), (x + 0.07, y + 0.6, lz1), Material.LIGHT, floor=k))
+        boxes.append(
+            Box((x - 0.07, y - 0.6, lz0), (x + 0.07, y + 0.6, lz1), Material.LIGHT, floor=k)
+        )
+    boxes += landmarks(lay, k)
     # Outer walls: openings on three sides, a solid west wall.
     t = lay.wall
     wx = [0.0, *lay.pillar_x, cx0, lay.width]

@@ -138,8 +138,12 @@ class CarparkRenderer:
         return idx, valid[:, idx]
 
     def _screen_rects(self, lo: Tensor, hi: Tensor, cams: CameraBatch) -> tuple[Tensor, Tensor]:
-        """``(F, B, 4)`` screen rectangles ``u0, v0, u1, v1`` of the boxes clipped at the near
-        plane, and ``(F, B)`` whether any part lies in front of the camera."""
+        """Screen rectangles of boxes clipped at the near plane.
+
+        Returns:
+            ``(F, B, 4)`` rectangles ``u0, v0, u1, v1`` and ``(F, B)`` whether any part of
+            the box lies in front of the camera.
+        """
         bits = torch.arange(8, device=lo.device)
         sel = torch.stack([(bits & 1) > 0, (bits & 2) > 0, (bits & 4) > 0], -1).float()
         corners = lo[:, None] + sel[None] * (hi - lo)[:, None]  # (B, 8, 3)
@@ -159,7 +163,9 @@ class CarparkRenderer:
         u = k[:, 0, None, None] * pts[..., 0] / zz + k[:, 2, None, None]
         v = k[:, 1, None, None] * pts[..., 1] / zz + k[:, 3, None, None]
         pen = (1.0 - ok) * 1e9
-        rect = torch.stack([(u + pen).amin(-1), (v + pen).amin(-1), (u - pen).amax(-1), (v - pen).amax(-1)], -1)
+        rect = torch.stack(
+            [(u + pen).amin(-1), (v + pen).amin(-1), (u - pen).amax(-1), (v - pen).amax(-1)], -1
+        )
         return rect, ok.amax(-1) > 0
 
     def _pairs(
@@ -185,12 +191,18 @@ class CarparkRenderer:
         return f[rep], b[rep], tile
 
     def _boxes(
-        self, cams: CameraBatch, inv: tuple[Tensor, Tensor, Tensor], tiles: tuple[int, int], cars: bool
+        self,
+        cams: CameraBatch,
+        inv: tuple[Tensor, Tensor, Tensor],
+        tiles: tuple[int, int],
+        cars: bool,
     ) -> tuple[Tensor, Tensor]:
         """Nearest box hit per ray: ``(F * T, S)`` depth (``_BIG``: none) and box index."""
         nf = len(cams)
         nt, ns = tiles[0] * tiles[1], self.tile * self.tile
-        key = torch.full((nf * nt, ns), _BIG * _SCALE * _IDS, dtype=torch.float64, device=self.device)
+        key = torch.full(
+            (nf * nt, ns), _BIG * _SCALE * _IDS, dtype=torch.float64, device=self.device
+        )
         idx, valid = self._candidates(cams.level, cars)
         if len(idx):
             lo, hi = self.scene.box_lo[idx], self.scene.box_hi[idx]
@@ -385,7 +397,7 @@ class CarparkRenderer:
             if cnt == 0:
                 continue
             r = rows[:, start : start + cnt]
-            surf = Surface(*r[:6], colour=r[6:9].T, floor=r[9].long())
+            surf = Surface(r[0], r[1], r[2], r[3], r[4], r[5], r[6:9].T, r[9].long())
             out[start : start + cnt] = material_albedo(
                 Material(mid), surf, self.scene.layout, self.noise, self.scene.cue_col
             )
@@ -427,7 +439,11 @@ class CarparkRenderer:
         edge = torch.minimum(torch.minimum(y, lay.depth - y), lay.width - x).clamp_min(0)
         day = light.daylight * torch.exp(-edge / 5.0) * float(lay.wall_openings)
         sky_rgb = torch.tensor(light.sky_colour, device=self.device)
-        irr3 = irr[..., None] + (light.lamp_intensity * lam)[..., None] * lamp_rgb + day[..., None] * sky_rgb
+        irr3 = (
+            irr[..., None]
+            + (light.lamp_intensity * lam)[..., None] * lamp_rgb
+            + day[..., None] * sky_rgb
+        )
         rgb = albedo * irr3
         emit = (mat == Material.LIGHT).float()[..., None]
         rgb = rgb + emit * (col * 2.5 * lamp_rgb - rgb)
@@ -445,7 +461,12 @@ class CarparkRenderer:
         return rgb.clamp(0.0, 1.0)
 
     def _to_images(
-        self, rgb: Tensor, inst: Tensor, depth: Tensor, tiles: tuple[int, int, int], cams: CameraBatch
+        self,
+        rgb: Tensor,
+        inst: Tensor,
+        depth: Tensor,
+        tiles: tuple[int, int, int],
+        cams: CameraBatch,
     ) -> RenderOutput:
         nf, ty, tx = tiles
         ts, h, w = self.tile, cams.height, cams.width
@@ -465,4 +486,6 @@ class CarparkRenderer:
 
 
 # The 12 edges of a box as corner pairs (corner bits: x=1, y=2, z=4).
-_EDGES = torch.tensor([[a, a | bit] for bit in (1, 2, 4) for a in range(8) if not a & bit], dtype=torch.long)
+_EDGES = torch.tensor(
+    [[a, a | bit] for bit in (1, 2, 4) for a in range(8) if not a & bit], dtype=torch.long
+)

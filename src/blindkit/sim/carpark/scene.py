@@ -7,6 +7,7 @@ the parked cars and the lighting, the trial perturbs the cars. Everything is a f
 
 from __future__ import annotations
 
+import copy
 import random
 import re
 from dataclasses import dataclass, field, replace
@@ -14,7 +15,13 @@ from dataclasses import dataclass, field, replace
 import torch
 from torch import Tensor
 
-from blindkit.sim.carpark.cars import ParkedCar, car_boxes, derive_seed, draw_parking, perturb_parking
+from blindkit.sim.carpark.cars import (
+    ParkedCar,
+    car_boxes,
+    derive_seed,
+    draw_parking,
+    perturb_parking,
+)
 from blindkit.sim.carpark.layout import Box, CarparkLayout, Material, static_geometry
 
 __all__ = [
@@ -144,10 +151,11 @@ class Scene:
 
     def to(self, device: str | torch.device) -> Scene:
         """A copy with every tensor on ``device``."""
-        moved = {
-            k: (v.to(device) if isinstance(v, Tensor) else v) for k, v in self.__dict__.items()
-        }
-        return replace(self, **moved)
+        out = copy.copy(self)
+        for k, v in vars(self).items():
+            if isinstance(v, Tensor):
+                setattr(out, k, v.to(device))
+        return out
 
     @property
     def num_cars(self) -> int:

@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from blindkit.sim.carpark.layout import CarparkLayout, Material
+from blindkit.sim.carpark.layout import ZONE_COLOURS, CarparkLayout, Material
 
 __all__ = ["BASE_ALBEDO", "NoiseTable", "Surface", "material_albedo"]
 
@@ -45,14 +45,16 @@ class NoiseTable:
         seed: the building's seed (textures do not change between days).
     """
 
-    def __init__(self, size: int = 256, period: float = 16.0, seed: int = 7) -> None:
+    def __init__(self, size: int = 256, period: float = 40.0, seed: int = 7) -> None:
         g = torch.Generator().manual_seed(seed)
         chans = []
         for octaves in ((8, 16, 32, 64, 128), (4, 8, 16)):
             acc = torch.zeros(size, size)
             for res in octaves:
                 grid = torch.rand(1, 1, res, res, generator=g).repeat(1, 1, 3, 3)
-                up = F.interpolate(grid, size=(3 * size, 3 * size), mode="bicubic", align_corners=False)
+                up = F.interpolate(
+                    grid, size=(3 * size, 3 * size), mode="bicubic", align_corners=False
+                )
                 acc += (res / octaves[0]) ** -0.8 * up[0, 0, size : 2 * size, size : 2 * size]
             chans.append((acc - acc.mean()) / acc.std().clamp_min(1e-6))
         self.table = F.pad(torch.stack(chans)[None], (1, 1, 1, 1), mode="circular")
@@ -116,6 +118,10 @@ def _floor_marks(layout: CarparkLayout, x: Tensor, y: Tensor) -> tuple[Tensor, T
             ax = (x - xa) * sgn
             white |= (ax > -1.3) & (ax < 0.2) & (ady < 0.12)
             white |= (ax >= 0.2) & (ax < 1.1) & (ady < 0.5 * (1.0 - (ax - 0.2) / 0.9))
+    # Pedestrian crossings: zebra stripes across aisle 1 and aisle 2 at different places.
+    for (ya, yb), xz in zip(layout.aisles, (layout.bay_x0 + 29.0, layout.bay_x0 + 17.0), strict=True):
+        across = (y > ya + 0.3) & (y < yb - 0.3) & ((x - xz).abs() < 1.2)
+        white |= across & (torch.remainder(y - ya, 0.8) < 0.4)
     xc, yc = layout.cross_aisle / 2, 0.5 * (layout.aisles[0][1] + layout.aisles[1][0])
     ay, adx = yc - y, (x - xc).abs()
     white |= (ay > -1.3) & (ay < 0.2) & (adx < 0.12)
@@ -147,9 +153,13 @@ def material_albedo(
     a = s.x + xface * (s.y - s.x)  # along the face
     b = s.z + horiz * (s.y - s.z)
     fine, blotch = noise.sample(a, b)
+    if material == Material.SIGN:
+        return (s.colour * (1.0 + 0.03 * fine).unsqueeze(-1)).clamp(0, 1)
     if material in (Material.CAR_BODY, Material.CAR_GLASS):
         if material == Material.CAR_GLASS:
-            return (s.colour + (0.10 * horiz + 0.04 * (1.0 + fine.clamp(-1, 1))).unsqueeze(-1)).clamp(0, 1)
+            return (
+                s.colour + (0.10 * horiz + 0.04 * (1.0 + fine.clamp(-1, 1))).unsqueeze(-1)
+            ).clamp(0, 1)
         paint = s.colour * (1.0 + 0.03 * fine).unsqueeze(-1)
         sill = (zl < 0.42).float() * (1.0 - horiz)
         return (paint * (1.0 - 0.45 * sill).unsqueeze(-1)).clamp(0, 1)
@@ -175,6 +185,11 @@ def material_albedo(
         hazard = _stripes(a + zl, 0.35, 0.5)
         stripes = _blend(_rgb(out, _BLACK).expand_as(out), _rgb(out, _YELLOW), hazard)
         out = _blend(out, stripes, (zl < 0.9).float() * (1.0 - horiz))
+        # Zone colour of the pillar's column, a band near the top.
+        cols = torch.tensor(layout.pillar_x, device=s.x.device)
+        column = (s.x[:, None] - cols[None]).abs().argmin(1)
+        zone = torch.tensor(ZONE_COLOURS, device=s.x.device)[column % len(ZONE_COLOURS)]
+        out = _blend(out, zone, ((zl > 1.85) & (zl < 2.2)).float() * (1.0 - horiz))
     elif material == Material.CORE:
         side = (1.0 - horiz) * (1.0 - xface)
         cx0 = layout.core_x[0]

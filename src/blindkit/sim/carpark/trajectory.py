@@ -90,7 +90,11 @@ def _rounded(points: Tensor, radius: float, step: float) -> Tensor:
             c = points[i + 1]
             d_in, d_out = F.normalize(b - a, dim=0), F.normalize(c - b, dim=0)
             turn = math.atan2(float(d_in[0] * d_out[1] - d_in[1] * d_out[0]), float(d_in @ d_out))
-            cut = min(radius * math.tan(abs(turn) / 2), 0.45 * float((b - a).norm()), 0.45 * float((c - b).norm()))
+            cut = min(
+                radius * math.tan(abs(turn) / 2),
+                0.45 * float((b - a).norm()),
+                0.45 * float((c - b).norm()),
+            )
             p_in, p_out = b - d_in * cut, b + d_out * cut
         else:
             p_in = p_out = b
@@ -144,7 +148,7 @@ def drive(layout: CarparkLayout, config: TrajectoryConfig, seed: int) -> Traject
     normal = torch.stack([-tangent[:, 1], tangent[:, 0]], 1)
     xy = path + lateral[:, None] * normal
     # Height: flat on each floor; on the ramp zone it rises one storey over the zone's length.
-    rx0, ry0, rx1, ry1 = layout.ramp_zone
+    rx0, ry0, _rx1, ry1 = layout.ramp_zone
     z = torch.zeros(n, dtype=torch.float64)
     level = 0
     on_ramp_prev = False
@@ -157,7 +161,9 @@ def drive(layout: CarparkLayout, config: TrajectoryConfig, seed: int) -> Traject
         z[i] = layout.floor_z(level) + frac * layout.floor_height
         on_ramp_prev = on_ramp
     # Arc length of the driven (offset) path; smooth the height so pitch changes gradually.
-    dist = torch.cat([torch.zeros(1, dtype=torch.float64), (xy[1:] - xy[:-1]).norm(dim=1).cumsum(0)])
+    dist = torch.cat(
+        [torch.zeros(1, dtype=torch.float64), (xy[1:] - xy[:-1]).norm(dim=1).cumsum(0)]
+    )
     k = int(1.0 / step)
     kern = torch.ones(1, 1, 2 * k + 1, dtype=torch.float64) / (2 * k + 1)
     z = F.conv1d(F.pad(z[None, None], (k, k), mode="replicate"), kern)[0, 0]
@@ -178,7 +184,9 @@ def drive(layout: CarparkLayout, config: TrajectoryConfig, seed: int) -> Traject
     heading = torch.atan2(d_xy[:, 1], d_xy[:, 0])
     slope = torch.atan(torch.gradient(z)[0] / torch.gradient(dist)[0].clamp_min(1e-6))
     deg = math.pi / 180
-    heading = heading + _smooth_noise(n, step, config.correlation / 2, config.heading_sigma_deg * deg, rng)
+    heading = heading + _smooth_noise(
+        n, step, config.correlation / 2, config.heading_sigma_deg * deg, rng
+    )
     pitch = slope + _smooth_noise(n, step, config.correlation / 2, config.tilt_sigma_deg * deg, rng)
     roll = _smooth_noise(n, step, config.correlation / 2, config.tilt_sigma_deg * deg, rng)
     rot = matrix_from_ypr(heading[idx], -pitch[idx], roll[idx]).float()

@@ -93,7 +93,9 @@ def _update_manifest(out: Path, data: CarparkData, key: str, entry: dict[str, An
         try:
             doc = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
-            raise SimError(f"{path}: not valid JSON ({exc}); remove it or choose a new --out") from exc
+            raise SimError(
+                f"{path}: not valid JSON ({exc}); remove it or choose a new --out"
+            ) from exc
     doc.setdefault("blindkit_carpark", 1)
     doc.setdefault("runs", {})
     old = doc.get("data")
@@ -133,7 +135,9 @@ def write_run(
     lay = data.layout
     cams_def = [find_camera(c) for c in cameras]
     scene = run_scene(lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog)
-    traj = drive(lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name))
+    traj = drive(
+        lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name)
+    )
     frames = torch.arange(len(traj))
     if only_floors is not None:
         bad = [f for f in only_floors if not 0 <= f < lay.floors]
@@ -141,15 +145,24 @@ def write_run(
             raise SimError(f"--only-floors {bad} out of range 0..{lay.floors - 1}")
         frames = frames[torch.isin(traj.level, torch.tensor(list(only_floors)))]
     renderer = CarparkRenderer(scene, device=data.device)
-    entry: dict[str, Any] = {"day": spec.day, "trial": spec.trial, "cars": scene.num_cars, "cameras": {}}
+    entry: dict[str, Any] = {
+        "day": spec.day,
+        "trial": spec.trial,
+        "cars": scene.num_cars,
+        "cameras": {},
+    }
     for cam in cams_def:
         folder = Path(out) / spec.name / cam.name
         (folder / "images").mkdir(parents=True, exist_ok=True)
-        views = camera_batch(cam, traj.rotation, traj.position, traj.level, data.size).subset(frames)
+        views = camera_batch(cam, traj.rotation, traj.position, traj.level, data.size).subset(
+            frames
+        )
         pos, quat = world_poses(views, data.map_yaw_deg)
         write_poses_csv(folder / "poses.csv", frames.tolist(), views.level, pos, quat)
         coco = CocoWriter()
-        bar = tqdm(total=len(views), desc=f"{spec.name} {cam.name}", disable=not progress, file=sys.stderr)
+        bar = tqdm(
+            total=len(views), desc=f"{spec.name} {cam.name}", disable=not progress, file=sys.stderr
+        )
         for s in range(0, len(views), data.batch):
             part = views.subset(slice(s, s + data.batch))
             res = renderer.render(part, seed=_noise_seed(data.seed, spec.name, cam.name, s))
@@ -170,7 +183,9 @@ def write_run(
     return entry
 
 
-def _pretrain_views(data: CarparkData, day: int, n: int, rng: random.Random) -> tuple[Any, list[int]]:
+def _pretrain_views(
+    data: CarparkData, day: int, n: int, rng: random.Random
+) -> tuple[Any, list[int]]:
     """Random views on ``day``: route poses moved sideways and turned, on random cameras."""
     lay = data.layout
     traj = drive(lay, TrajectoryConfig(spacing=0.25), derive_seed(data.seed, "pretrain-drive", day))
@@ -209,7 +224,9 @@ def write_pretrain(
                 continue
             day = 101 + d
             spec = RunSpec(day, 1)
-            scene = run_scene(data.layout, spec, data.seed, data.occupancy, data.churn, d % 2 == 1, data.fog)
+            scene = run_scene(
+                data.layout, spec, data.seed, data.occupancy, data.churn, d % 2 == 1, data.fog
+            )
             renderer = CarparkRenderer(scene, device=data.device)
             (rot, pos, lvl), cam_ids = _pretrain_views(data, day, count, rng)
             for ci, cam in enumerate(DEFAULT_RIG):
@@ -234,7 +251,11 @@ def write_pretrain(
                         }
                     bar.update(len(part))
 
-    meta = {"source": "blindkit.sim.carpark", "data": asdict(data), "days": list(range(101, 101 + days))}
+    meta = {
+        "source": "blindkit.sim.carpark",
+        "data": asdict(data),
+        "days": list(range(101, 101 + days)),
+    }
     write_overlay_set(root, samples(), meta, seed=data.seed, overwrite=True)
     bar.close()
     # The car-free views are COCO images without annotations: Z_c for CocoInstances.
@@ -254,8 +275,12 @@ def write_preview(
     cam = find_camera(camera)
     for run in runs:
         spec = RunSpec.parse(run)
-        scene = run_scene(lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog)
-        traj = drive(lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name))
+        scene = run_scene(
+            lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog
+        )
+        traj = drive(
+            lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name)
+        )
         pick = torch.linspace(len(traj) * 0.03, len(traj) * 0.9, per_run).long()
         views = camera_batch(cam, traj.rotation, traj.position, traj.level, data.size).subset(pick)
         res = CarparkRenderer(scene, device=data.device).render(views)
@@ -268,7 +293,9 @@ def _ints(text: str) -> list[int]:
     try:
         return [int(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -285,7 +312,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--churn", type=float, default=0.1, help="fraction of cars changed per run")
     p.add_argument("--floor-cues", action="store_true", help="colour-code the floors")
     p.add_argument("--fog", type=float, default=0.0, help="fog density per metre")
-    p.add_argument("--pretrain", type=int, default=0, metavar="N", help="also write N pretraining pairs")
+    p.add_argument(
+        "--pretrain", type=int, default=0, metavar="N", help="also write N pretraining pairs"
+    )
     p.add_argument("--pretrain-days", type=int, default=4, help="days of the pretraining split")
     p.add_argument("--preview", action="store_true", help="write a preview picture")
     p.add_argument("--preview-out", type=Path, default=None, help="preview path (DIR/preview.png)")
@@ -325,10 +354,14 @@ def main(argv: Sequence[str]) -> int:
         for r in runs:
             write_run(args.out, data, r, cameras, args.only_floors, progress=not args.quiet)
         if args.pretrain:
-            write_pretrain(args.out, data, args.pretrain, args.pretrain_days, progress=not args.quiet)
+            write_pretrain(
+                args.out, data, args.pretrain, args.pretrain_days, progress=not args.quiet
+            )
         if args.preview:
             path = args.preview_out or args.out / "preview.png"
-            write_preview(path, replace(data), runs or ["D1T1"], cameras[-1] if cameras else "centre")
+            write_preview(
+                path, replace(data), runs or ["D1T1"], cameras[-1] if cameras else "centre"
+            )
             print(f"preview: {path}")
     except (SimError, ValueError) as exc:
         print(f"blindkit data carpark: error: {exc}", file=sys.stderr)
