@@ -20,13 +20,13 @@ quickstart: $(STAMP)
 
 ## Lint, type-check and run the test suite (what CI runs)
 test: $(STAMP)
-	$(VENV)/bin/ruff check src tests plugins
+	$(VENV)/bin/ruff check src tests plugins tools
 	$(VENV)/bin/mypy
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check src tests plugins
-	$(VENV)/bin/ruff format --check src tests plugins
+	$(VENV)/bin/ruff check src tests plugins tools
+	$(VENV)/bin/ruff format --check src tests plugins tools
 	$(VENV)/bin/mypy
 
 ## Benchmarks: each prints one JSON line

@@ -59,7 +59,8 @@ _SUBCOMMAND_KEYS = ("ckpt_path", "return_predictions")
 def _one_line(message: str) -> str:
     from blindkit.cli.lightning import _one_line as cli_one_line
 
-    return cli_one_line(message)
+    # The config reaches the parser as one --config file; the key is named after the colon.
+    return cli_one_line(message).removeprefix('Parser key "config": ')
 
 
 class _CheckParser(LightningArgumentParser):

@@ -1,8 +1,9 @@
 """pyproject.toml lists its packages by hand (recipes/ is mapped into the wheel); a package
 created under src/blindkit but not listed there would silently be left out of user installs."""
 
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 REPO = Path(__file__).resolve().parents[2]
 

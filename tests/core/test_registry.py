@@ -37,7 +37,7 @@ def test_duplicate_names_raise(clean_registry):
 
 
 def test_unknown_name_lists_valid_ones(clean_registry):
-    with pytest.raises(RegistryError, match="registered tasks: .*blind.*vqvae"):
+    with pytest.raises(RegistryError, match=r"registered tasks: .*blind.*vqvae"):
         clean_registry.get("task", "blnd")
     with pytest.raises(RegistryError, match="unknown component kind 'widget'"):
         clean_registry.get("widget", "x")
@@ -87,7 +87,7 @@ def test_entry_point_and_path_plugins_and_failures(tmp_path, monkeypatch, clean_
 
 def test_strict_mode_names_the_plugin(tmp_path, clean_registry):
     bad = _write_plugin(tmp_path, "bk_strict_bad", "import not_a_module_xyz\n")
-    with pytest.raises(reg.PluginError, match="plugin 'bk_strict_bad' .*not_a_module_xyz"):
+    with pytest.raises(reg.PluginError, match=r"plugin .bk_strict_bad. .*not_a_module_xyz"):
         load_plugins([bad], use_env=False, strict=True)
 
 

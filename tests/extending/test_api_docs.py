@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 
-from conftest import REPO
+from extending_helpers import REPO
 
 
 def test_api_reference_is_up_to_date() -> None:

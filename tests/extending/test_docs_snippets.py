@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from extending_helpers import REPO
 
 import blindkit.registry as reg
-from conftest import REPO
 
 DOCS = sorted((REPO / "docs").glob("*.md"))
 FENCE = re.compile(r"^```(\w*)[^\n]*\n(.*?)^```[ \t]*$", re.S | re.M)

@@ -15,7 +15,7 @@ import sys
 import zipfile
 from pathlib import Path
 
-from conftest import PLUGINS_DIR, REPO
+from extending_helpers import PLUGINS_DIR, REPO
 
 IGNORE = shutil.ignore_patterns("__pycache__", "*.egg-info", "build", "dist", "*.pyc")
 
@@ -27,7 +27,7 @@ def _pip(*args: str) -> None:
 
 
 def _blindkit(site: Path, code: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": str(site), "BLINDKIT_PLUGINS": ""}
+    env = {**os.environ, "PYTHONPATH": str(site), "BLINDKIT_PLUGINS": "", "OMP_NUM_THREADS": "1"}
     return subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=cwd, timeout=300
     )

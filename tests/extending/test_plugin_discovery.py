@@ -13,11 +13,11 @@ from importlib.metadata import EntryPoint
 from pathlib import Path
 
 import pytest
+from extending_helpers import PLUGINS_DIR, plugin_entry_points
 
 import blindkit.registry as reg
 from blindkit.cli import main
 from blindkit.registry import REGISTRY, RegistryError
-from conftest import PLUGINS_DIR, plugin_entry_points
 
 OCCLUDERS = PLUGINS_DIR / "occluders"
 SEGMASKS = PLUGINS_DIR / "segmasks"

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 from blindkit_occluders import Occluders, ProceduralOccluders, occluder
+from extending_helpers import write_images
 
 from blindkit.batch import validate_blind_batch
 from blindkit.data import (
@@ -18,7 +19,6 @@ from blindkit.data import (
     Source,
 )
 from blindkit.registry import REGISTRY
-from conftest import write_images
 
 
 def test_registered_with_the_source_interface() -> None:

@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 import torch
 from blindkit_segmasks import ColourRange, Segmenter, SegmenterMasks
+from extending_helpers import write_blob_photos, write_images
 from jsonargparse import ArgumentParser
 
 from blindkit.batch import validate_blind_batch
 from blindkit.data import BadSampleLog, BlindDataModule, ClassSet, ImageFolder, MaskError, Source
 from blindkit.registry import REGISTRY
-from conftest import write_blob_photos, write_images
 
 YELLOW = (0.95, 0.95, 0.1)
 RANGE = ColourRange([0.75, 0.75, 0.0], [1.0, 1.0, 0.35])

@@ -18,11 +18,7 @@ from typing import Any
 
 import pytest
 import yaml
-
-from blindkit.recipe import _import, list_recipes, load_recipe
-from blindkit.recipe_check import check_recipe
-from blindkit.registry import REGISTRY
-from conftest import (
+from extending_helpers import (
     CARPARK_RUNS,
     PLUGINS,
     TINY_NET,
@@ -32,6 +28,10 @@ from conftest import (
     write_images,
     write_mask_folder,
 )
+
+from blindkit.recipe import _import, list_recipes, load_recipe
+from blindkit.recipe_check import check_recipe
+from blindkit.registry import REGISTRY
 
 SHIPPED = list_recipes()
 PLUGIN_RECIPES = sorted(p for plugin in PLUGINS for p in (plugin / "recipes").glob("*.yaml"))

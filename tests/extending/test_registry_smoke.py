@@ -16,12 +16,7 @@ from typing import Any
 import lightning.pytorch as pl
 import pytest
 import torch
-
-from blindkit.batch import validate_blind_batch
-from blindkit.data import BadSampleLog, ClassSet, Source
-from blindkit.data.class_sets import GROUPS
-from blindkit.registry import REGISTRY, Entry
-from conftest import (
+from extending_helpers import (
     CARPARK_RUNS,
     TINY_NET,
     write_blob_photos,
@@ -30,6 +25,11 @@ from conftest import (
     write_images,
     write_mask_folder,
 )
+
+from blindkit.batch import validate_blind_batch
+from blindkit.data import BadSampleLog, ClassSet, Source
+from blindkit.data.class_sets import GROUPS
+from blindkit.registry import REGISTRY, Entry
 
 COCO_NAMES = sorted(
     {n for members in GROUPS.values() for n in members}

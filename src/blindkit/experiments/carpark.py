@@ -28,69 +28,39 @@ import platform
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-import lightning.pytorch as pl
 import torch
-from torch import Tensor
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
-from blindkit.data.overlay_set import OverlaySet
 from blindkit.downstream import (
     LatentFrames,
     PoseFrames,
     PoseHead,
-    PoseNetTask,
     PoseRegressionTask,
-    ResNetBackbone,
     pose_errors,
 )
 from blindkit.downstream.data import encode_dataset
 from blindkit.experiments.carpark_report import write_report
-from blindkit.models.vqvae2 import VQVAE2
+from blindkit.experiments.carpark_stages import (
+    CAMERAS,
+    RUNS,
+    InMemoryPairs,
+    Preset,
+    fit_head,
+    fit_posenet,
+    log_stage,
+    make_data,
+    predict,
+    train_encoder,
+)
 from blindkit.sim.carpark.layout import CarparkLayout
-from blindkit.sim.carpark.writer import CarparkData, write_pretrain, write_preview, write_run
-from blindkit.tasks import BlindTask, VQVAETask
 
 __all__ = ["PRESETS", "Preset", "main", "run_experiment"]
 
-RUNS = ("D1T1", "D1T2", "D2T1")
-CAMERAS = ("left", "right", "centre")
 MODELS = ("posenet", "nonblind", "blind")
-
-
-@dataclass(frozen=True)
-class Preset:
-    """Sizes of one protocol (see :data:`PRESETS`)."""
-
-    name: str
-    size: int
-    floor_spacing: float
-    run_spacing: float
-    pretrain_pairs: int
-    pretrain_days: int
-    vq_channels: int
-    vq_res_channels: int
-    vq_embed_dim: int
-    vq_codes: int
-    vq_steps: int
-    vq_batch: int
-    head_channels: int
-    head_hidden: int
-    head_epochs_floor: int
-    head_epochs_run: int
-    posenet_widths: tuple[int, int, int, int]
-    posenet_hidden: int
-    posenet_epochs_floor: int
-    posenet_epochs_run: int
-    pose_batch: int
-    pose_lr: float
-    precision: str
-    accelerator: str
-    threads: int | None
-    floors: int = 6
 
 
 PRESETS: dict[str, Preset] = {
@@ -183,139 +153,6 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-def _log(msg: str, t0: float) -> None:
-    print(f"[carpark {time.perf_counter() - t0:7.1f}s] {msg}", flush=True)
-
-
-def _trainer(p: Preset, **kw: Any) -> pl.Trainer:
-    return pl.Trainer(
-        accelerator=p.accelerator,
-        devices=1,
-        precision=p.precision,  # type: ignore[arg-type]
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
-        **kw,
-    )
-
-
-# --------------------------------------------------------------------------- data
-def make_data(out: Path, p: Preset, seed: int) -> dict[str, Path]:
-    """Render the cross-floor and cross-run runs and the pretraining split."""
-    base = CarparkData(size=p.size, floors=p.floors, seed=seed)
-    floor_data = replace(base, spacing=p.floor_spacing)
-    run_data = replace(base, spacing=p.run_spacing, floor_cues=True)
-    roots = {
-        "floor": out / "data" / "crossfloor",
-        "run": out / "data" / "crossrun",
-        "pretrain": out / "data",
-    }
-    for run in RUNS:
-        write_run(roots["floor"], floor_data, run, ["centre"], only_floors=[1, 2])
-        write_run(roots["run"], run_data, run, CAMERAS)
-    write_pretrain(roots["pretrain"], base, p.pretrain_pairs, p.pretrain_days)
-    write_preview(out / "preview.png", floor_data, RUNS)
-    return roots
-
-
-class _Pairs(Dataset[dict[str, Tensor]]):
-    """An overlay set held in memory as 8-bit tensors."""
-
-    def __init__(self, root: Path) -> None:
-        ds = OverlaySet(root)
-        items = [ds[i] for i in range(len(ds))]
-        self.x = {
-            k: torch.stack([(it[k] * 255).round().byte() for it in items])
-            for k in ("image", "overlay", "overlay_mask")
-        }
-
-    def __len__(self) -> int:
-        return len(self.x["image"])
-
-    def __getitem__(self, i: int) -> dict[str, Tensor]:
-        return {k: v[i].float() / 255 for k, v in self.x.items()}
-
-
-# --------------------------------------------------------------------------- encoders
-def train_encoder(
-    blind: bool, pairs: Dataset[dict[str, Tensor]], p: Preset, seed: int, path: Path
-) -> Path:
-    """Train the car-blind (or non-blind) VQ-VAE-2 on the pairs; save a checkpoint."""
-    pl.seed_everything(seed, workers=True, verbose=False)
-    net = VQVAE2(
-        channels=p.vq_channels,
-        res_channels=p.vq_res_channels,
-        embed_dim=p.vq_embed_dim,
-        num_codes=p.vq_codes,
-    )
-    task = BlindTask(net=net, grid_size=0) if blind else VQVAETask(net=net, grid_size=0)
-    g = torch.Generator().manual_seed(seed)
-    loader = DataLoader(pairs, batch_size=p.vq_batch, shuffle=True, generator=g, drop_last=True)
-    trainer = _trainer(p, max_steps=p.vq_steps, limit_val_batches=0)
-    trainer.fit(task, loader)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    trainer.save_checkpoint(path)
-    return path
-
-
-# --------------------------------------------------------------------------- pose models
-def _fit(
-    task: PoseRegressionTask, train: Dataset[Any], epochs: int, p: Preset, seed: int
-) -> PoseRegressionTask:
-    items = train.items if isinstance(train, LatentFrames) else train.poses  # type: ignore[attr-defined]
-    t = items["translation"]
-    task.set_translation_stats(t.mean(0), t.std(0))
-    g = torch.Generator().manual_seed(seed)
-    loader = DataLoader(
-        train,
-        batch_size=p.pose_batch,
-        shuffle=True,
-        generator=g,
-        drop_last=len(train) > p.pose_batch,  # type: ignore[arg-type]
-    )
-    _trainer(p, max_epochs=epochs, limit_val_batches=0).fit(task, loader)
-    return task.eval()
-
-
-def fit_posenet(train: PoseFrames, epochs: int, p: Preset, seed: int) -> PoseRegressionTask:
-    """PoseNet from scratch on the training frames."""
-    pl.seed_everything(seed, workers=True, verbose=False)
-    task = PoseNetTask(
-        ResNetBackbone(widths=p.posenet_widths),
-        hidden=p.posenet_hidden,
-        lr=p.pose_lr,
-        lr_step=max(1, epochs // 3),
-    )
-    return _fit(task, train, epochs, p, seed)
-
-
-def fit_head(
-    ckpt: Path, train: LatentFrames, epochs: int, p: Preset, seed: int
-) -> PoseRegressionTask:
-    """A pose head on the frozen encoder of ``ckpt``, trained on its cached latents."""
-    pl.seed_everything(seed, workers=True, verbose=False)
-    channels = int(train.latents.shape[1])
-    head = PoseHead(channels, channels=p.head_channels, hidden=p.head_hidden)
-    task = PoseRegressionTask(str(ckpt), head, lr=p.pose_lr, lr_step=max(1, epochs // 3))
-    return _fit(task, train, epochs, p, seed)
-
-
-@torch.no_grad()
-def predict(
-    task: PoseRegressionTask, data: Dataset[Any], batch_size: int = 64
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """``(pred_t, pred_q, true_t, true_q, floor)`` over ``data`` (images or latents)."""
-    task.eval()
-    out: list[tuple[Tensor, ...]] = []
-    for b in DataLoader(data, batch_size=batch_size):
-        t, q = task.predict_pose(b)
-        out.append((t, q, b["translation"], b["quaternion"], b["floor"]))
-    pt, pq, tt, tq, fl = (torch.cat(x) for x in zip(*out, strict=True))
-    return pt, pq, tt, tq, fl
-
-
 # --------------------------------------------------------------------------- the chain
 def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> dict[str, Any]:
     """Run every stage of the experiment and write the report; returns ``results.json``.
@@ -341,10 +178,10 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
     if reuse and (out / "data" / "pretrain" / "manifest.json").is_file():
         reused.append("data")
     else:
-        _log("rendering data", t0)
+        log_stage("rendering data", t0)
         make_data(out, p, seed)
     timings["data"] = time.perf_counter() - t0
-    pairs = _Pairs(roots["pretrain"] / "pretrain")
+    pairs = InMemoryPairs(roots["pretrain"] / "pretrain")
     ckpts = {}
     for name, blind in (("blind", True), ("nonblind", False)):
         path = out / "encoders" / f"{name}.ckpt"
@@ -352,7 +189,7 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
             reused.append(f"encoder_{name}")
             ckpts[name] = path
             continue
-        _log(f"training the {name} VQ-VAE-2 ({p.vq_steps} steps)", t0)
+        log_stage(f"training the {name} VQ-VAE-2 ({p.vq_steps} steps)", t0)
         s = time.perf_counter()
         ckpts[name] = train_encoder(blind, pairs, p, seed, path)
         timings[f"encoder_{name}"] = time.perf_counter() - s
@@ -366,7 +203,7 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
     for name, ckpt in ckpts.items():
         enc = PoseRegressionTask(str(ckpt), PoseHead(2 * p.vq_embed_dim)).encoder
         latents[name] = {k: encode_dataset(v, enc) for k, v in frames.items()}
-    _log("latents cached; training the pose models", t0)
+    log_stage("latents cached; training the pose models", t0)
     results: dict[str, Any] = {
         "table1": {},
         "table2": {},
@@ -408,7 +245,7 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
                 model
             ] = pt
         results["table1"][model] = row
-        _log(f"table I {model}: {json.dumps({k: round(v, 2) for k, v in row.items()})}", t0)
+        log_stage(f"table I {model}: {json.dumps({k: round(v, 2) for k, v in row.items()})}", t0)
     # Tables II and III: cross-run, per camera.
     for model in MODELS:
         for cam in CAMERAS:
@@ -436,7 +273,7 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
                             f"crossrun_{run}_centre_floor{k}", {"truth": tt[sel], "pred": {}}
                         )
                         entry["pred"][model] = pt[sel]
-            _log(
+            log_stage(
                 f"tables II/III {model} {cam}: D1T1 {results['table2'][model][cam]:.2f} m, D2T1 {results['table3'][model][cam]:.2f} m",
                 t0,
             )
@@ -451,7 +288,7 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
         "frames": {f"{k[0]}/{k[1]}/{k[2]}": len(v) for k, v in frames.items()},
     }
     doc = write_report(out, results, plots, meta)
-    _log(f"done: {out / 'results.md'}", t0)
+    log_stage(f"done: {out / 'results.md'}", t0)
     return doc
 
 

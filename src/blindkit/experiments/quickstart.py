@@ -32,7 +32,7 @@ from typing import Any
 import torch
 import yaml
 
-from blindkit.experiments.quickstart_report import format_probe, headline, write_quickstart_report
+from blindkit.experiments.quickstart_report import headline, print_headline, write_quickstart_report
 
 __all__ = ["PRESETS", "Preset", "QuickstartError", "main", "run_quickstart"]
 
@@ -142,8 +142,14 @@ def _split_ok(root: Path, data: Any, pairs: int) -> bool:
     return bool(doc.get("data") == asdict(data) and doc.get("pretrain", {}).get("pairs") == pairs)
 
 
-def make_data(out: Path, p: Preset, seed: int, force: bool, log: _Log) -> dict[str, Path]:
-    """Render (or reuse) the pretraining and held-out splits; returns their folders."""
+def make_data(
+    out: Path, p: Preset, seed: int, force: bool, log: _Log
+) -> tuple[dict[str, Path], set[str]]:
+    """Render (or reuse) the pretraining and held-out splits.
+
+    Returns:
+        The split folders (``train``, ``heldout``) and the keys of those rendered anew.
+    """
     from blindkit.sim.carpark.writer import CarparkData, write_pretrain
 
     roots = {"train": out / "data" / "train", "heldout": out / "data" / "heldout"}
@@ -151,6 +157,7 @@ def make_data(out: Path, p: Preset, seed: int, force: bool, log: _Log) -> dict[s
         ("train", CarparkData(size=p.size, floors=p.floors, seed=seed), p.pretrain_pairs),
         ("heldout", CarparkData(size=p.size, floors=p.floors, seed=seed + 1000), p.eval_pairs),
     ]
+    rendered: set[str] = set()
     for key, data, n in plan:
         root = roots[key]
         if not force and _split_ok(root, data, n):
@@ -160,7 +167,8 @@ def make_data(out: Path, p: Preset, seed: int, force: bool, log: _Log) -> dict[s
         if (root / "pretrain").exists():
             shutil.rmtree(root / "pretrain")
         write_pretrain(root, data, n, p.pretrain_days if key == "train" else 2, progress=True)
-    return {k: v / "pretrain" for k, v in roots.items()}
+        rendered.add(key)
+    return {k: v / "pretrain" for k, v in roots.items()}, rendered
 
 
 def data_fragment(split: Path, min_area: float) -> dict[str, Any]:
@@ -238,22 +246,55 @@ def recipe_max_steps(configs: Sequence[Path]) -> int | None:
     return None if steps is None or int(steps) < 0 else int(steps)
 
 
+def _recipe_min_area() -> float:
+    """``min_area`` of the recipe's first source (the smallest car cut out, at 64 px)."""
+    from blindkit.recipe import load_recipe
+
+    try:
+        return float(
+            load_recipe(RECIPE)["data"]["init_args"]["sources"][0]["init_args"]["min_area"]
+        )
+    except (KeyError, IndexError, TypeError) as exc:
+        raise QuickstartError(
+            f"recipes/{RECIPE}.yaml: data.init_args.sources[0].init_args.min_area is missing"
+        ) from exc
+
+
 # --------------------------------------------------------------------------- the chain
 def run_quickstart(
     out: Path, p: Preset, seed: int = 0, force_data: bool = False, threads: int | None = 1
 ) -> dict[str, Any]:
-    """Run every stage and write ``report.md``; returns the summary of ``quickstart.json``."""
+    """Run every stage and write ``report.md``; returns the summary of ``quickstart.json``.
+
+    Args:
+        out: the output folder (created; data and overlay set in it are reused when they fit).
+        p: the sizes (:data:`PRESETS`).
+        seed: seed of the data and of both trainings (the held-out split uses ``seed + 1000``).
+        force_data: render the splits again even when they fit.
+        threads: torch CPU threads during the run (restored afterwards); ``None`` keeps them.
+
+    Raises:
+        QuickstartError: a training failed or stopped before its last step.
+        ValueError: bad data, recipe or evaluation input (the message names the file).
+    """
+    before = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        return _run(out, p, seed, force_data)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _run(out: Path, p: Preset, seed: int, force_data: bool) -> dict[str, Any]:
     from blindkit.data.datamodule import BlindDataModule
     from blindkit.data.overlay_set import OverlaySet
     from blindkit.data.overlay_set_cli import make_overlay_set
     from blindkit.data.recipe_data import datamodule_from_recipes
     from blindkit.data.source import HeldOutSplit
     from blindkit.evaluation import evaluate
-    from blindkit.recipe import load_recipe
 
     log, cpu0 = _Log(), time.process_time()
-    if threads:
-        torch.set_num_threads(threads)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
 
@@ -261,12 +302,9 @@ def run_quickstart(
         timings[key] = round(time.perf_counter() - start, 1)
 
     s = time.perf_counter()
-    splits = make_data(out, p, seed, force_data, log)
+    splits, rendered_now = make_data(out, p, seed, force_data, log)
     stage("data", s)
-    min_area = float(
-        load_recipe(RECIPE)["data"]["init_args"]["sources"][0]["init_args"]["min_area"]
-    )
-    min_area = min_area * (p.size / 64) ** 2  # the recipe's value is for 64 px frames
+    min_area = _recipe_min_area() * (p.size / 64) ** 2  # the recipe's value is for 64 px frames
     preset_cfg = (
         [_write_yaml(out / "recipe_preset.yaml", p.recipe, f"preset {p.name}")] if p.recipe else []
     )
@@ -304,7 +342,7 @@ def run_quickstart(
     if not isinstance(dm, BlindDataModule):
         raise QuickstartError(f"the recipe's data is {type(dm).__name__}, not a BlindDataModule")
     dm.held_out = HeldOutSplit(fraction=1.0)  # every image of the held-out split
-    if _set_ok(set_dir, p.overlay_set_n, seed):
+    if "heldout" not in rendered_now and _set_ok(set_dir, p.overlay_set_n, seed, dm.size):
         log(f"reusing the overlay set in {set_dir}")
     else:
         log(f"writing a fixed overlay set of {p.overlay_set_n} held-out samples to {set_dir}")
@@ -348,34 +386,17 @@ def run_quickstart(
     return summary
 
 
-def _set_ok(root: Path, n: int, seed: int) -> bool:
+def _set_ok(root: Path, n: int, seed: int, size: tuple[int, int]) -> bool:
+    """Whether ``root`` holds an overlay set of ``n`` samples, this seed and image size."""
     try:
         manifest = json.loads((root / "manifest.json").read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    return bool(manifest.get("seed") == seed and len(manifest.get("samples", [])) == n)
-
-
-def _print_headline(summary: dict[str, Any], out: Path) -> None:
-    for title, key in (
-        ("held-out overlay set (pasted cars)", "headline"),
-        ("held-out rendered pairs (cars in the scene)", "rendered_headline"),
-    ):
-        h = summary[key]
-        print(f"\ncar, {title}, {h['n_images']} images: PSNR inside M (dB)")
-        print(f"  blind VQ-VAE-2, no mask   {h['psnr_blind']:6.2f}")
-        print(f"  OpenCV Telea, given M     {h['psnr_telea']:6.2f}")
-        print(f"  non-blind VQ-VAE, no mask {h['psnr_nonblind']:6.2f}")
-        print(
-            f"  blind minus Telea         {h['blind_minus_telea']:+6.2f}  "
-            f"({'beats' if h['blind_beats_telea'] else 'does not beat'} Telea)"
-        )
-        print(
-            f"  probe accuracy (50% = blind): blind {format_probe(h['probe_blind'])}, "
-            f"non-blind {format_probe(h['probe_nonblind'])}"
-        )
-    t = summary["timings_s"]
-    print(f"\ntotal {t['total']:.0f} s wall, {t['cpu']:.0f} s CPU; report: {out / 'report.md'}")
+    return bool(
+        manifest.get("seed") == seed
+        and len(manifest.get("samples", [])) == n
+        and manifest.get("size") == list(size)
+    )
 
 
 def main(argv: Sequence[str]) -> int:
@@ -405,5 +426,5 @@ def main(argv: Sequence[str]) -> int:
     except (ValueError, OSError, QuickstartError) as exc:
         print(f"blindkit experiment quickstart: error: {exc}", file=sys.stderr)
         return 2
-    _print_headline(summary, args.out)
+    print_headline(summary, args.out)
     return 0

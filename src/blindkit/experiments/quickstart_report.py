@@ -13,7 +13,13 @@ from typing import Any
 
 from blindkit.evaluation.runner import machine_description
 
-__all__ = ["format_probe", "headline", "render_quickstart_report", "write_quickstart_report"]
+__all__ = [
+    "format_probe",
+    "headline",
+    "print_headline",
+    "render_quickstart_report",
+    "write_quickstart_report",
+]
 
 CLASS = "car"
 
@@ -62,8 +68,8 @@ def format_probe(p: dict[str, float] | None) -> str:
     return f"{100 * p['accuracy']:.1f}% (95% CI {100 * p['ci_low']:.1f}-{100 * p['ci_high']:.1f}%)"
 
 
-def _db(v: float | None) -> str:
-    return "n/a" if v is None else f"{v:.2f}"
+def _db(v: float | None, signed: bool = False) -> str:
+    return "n/a" if v is None else (f"{v:+.2f}" if signed else f"{v:.2f}")
 
 
 def _headline_rows(title: str, h: dict[str, Any]) -> list[str]:
@@ -112,7 +118,7 @@ def render_quickstart_report(summary: dict[str, Any], evaluation_report: str) ->
         "",
         f"On the overlay set the blind model **without** a mask {verdict} Telea **with** the mask "
         f"inside M: {_db(h['psnr_blind'])} dB vs {_db(h['psnr_telea'])} dB "
-        f"({h['blind_minus_telea']:+.2f} dB).",
+        f"({_db(h['blind_minus_telea'], signed=True)} dB).",
         "",
         "PSNR inside M (dB; images in [0, 1]); probe: held-out accuracy of a linear probe telling "
         "e_c from e_c' (50% = blind).",
@@ -135,3 +141,27 @@ def write_quickstart_report(out: Path, summary: dict[str, Any]) -> Path:
     path = out / "report.md"
     path.write_text(render_quickstart_report(summary, path.read_text()))
     return path
+
+
+def print_headline(summary: dict[str, Any], out: Path) -> None:
+    """Print the headline figures of both evaluation sets and where the report is."""
+    for title, key in (
+        ("held-out overlay set (pasted cars)", "headline"),
+        ("held-out rendered pairs (cars in the scene)", "rendered_headline"),
+    ):
+        h = summary[key]
+        print(f"\ncar, {title}, {h['n_images']} images: PSNR inside M (dB)")
+        diff = h["blind_minus_telea"]
+        print(f"  blind VQ-VAE-2, no mask   {_db(h['psnr_blind']):>6}")
+        print(f"  OpenCV Telea, given M     {_db(h['psnr_telea']):>6}")
+        print(f"  non-blind VQ-VAE, no mask {_db(h['psnr_nonblind']):>6}")
+        print(
+            f"  blind minus Telea         {'   n/a' if diff is None else f'{diff:+6.2f}'}  "
+            f"({'beats' if h['blind_beats_telea'] else 'does not beat'} Telea)"
+        )
+        print(
+            f"  probe accuracy (50% = blind): blind {format_probe(h['probe_blind'])}, "
+            f"non-blind {format_probe(h['probe_nonblind'])}"
+        )
+    t = summary["timings_s"]
+    print(f"\ntotal {t['total']:.0f} s wall, {t['cpu']:.0f} s CPU; report: {out / 'report.md'}")

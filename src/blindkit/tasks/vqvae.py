@@ -10,7 +10,7 @@ from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
 
 from blindkit.losses import masked_mse, quantization_loss, vq_loss
-from blindkit.models.vqvae2 import VQVAE2
+from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 from blindkit.registry import register
 from blindkit.tasks.base import VQTaskBase, default_optimizer
 
@@ -57,14 +57,21 @@ class VQVAETask(VQTaskBase):
             raise KeyError(f"batch has none of the keys {self.image_keys}; got {sorted(batch)}")
         return torch.cat(parts) if len(parts) > 1 else parts[0]
 
-    def _step(
-        self, batch: dict[str, Tensor], stage: str
-    ) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+    def compute_losses(
+        self, batch: dict[str, Tensor], update: bool | None = None
+    ) -> tuple[dict[str, Tensor], Tensor, Tensor, VQVAE2Encoding]:
+        """One pass: the loss terms, the input images, their reconstructions, the encoding."""
         x = self._images(batch)
-        recon, enc = self.net(x)
+        recon, enc = self.net(x, update)
         l_r = masked_mse(x, recon, torch.ones_like(x[:, :1]))
         l_q = quantization_loss(enc)
         terms = {"loss": vq_loss(l_r, l_q, self.gamma_q), "loss_r": l_r, "loss_q": l_q}
+        return terms, x, recon, enc
+
+    def _step(
+        self, batch: dict[str, Tensor], stage: str
+    ) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+        terms, x, recon, enc = self.compute_losses(batch)
         self.log_terms(terms, stage, x.shape[0])
         self.log_codebooks(enc, stage)
         return terms, x, recon

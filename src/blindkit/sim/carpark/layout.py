@@ -255,24 +255,65 @@ def landmarks(layout: CarparkLayout, k: int) -> list[Box]:
         (x0 + 30.0, lay.aisle_y[1], (0.05, 0.55, 0.20)),
     ]
     for x, y, col in signs:
-        out.append(Box((x - 0.8, y - 0.05, sign_z[0]), (x + 0.8, y + 0.05, sign_z[1]), Material.SIGN, col, floor=k))
+        out.append(
+            Box(
+                (x - 0.8, y - 0.05, sign_z[0]),
+                (x + 0.8, y + 0.05, sign_z[1]),
+                Material.SIGN,
+                col,
+                floor=k,
+            )
+        )
     xc = lay.cross_aisle / 2
     ym = 0.5 * (a1 + b0)
-    out.append(Box((xc - 0.05, ym - 0.8, sign_z[0]), (xc + 0.05, ym + 0.8, sign_z[1]), Material.SIGN, (0.80, 0.10, 0.10), floor=k))
+    out.append(
+        Box(
+            (xc - 0.05, ym - 0.8, sign_z[0]),
+            (xc + 0.05, ym + 0.8, sign_z[1]),
+            Material.SIGN,
+            (0.80, 0.10, 0.10),
+            floor=k,
+        )
+    )
     # Fire points: red cabinets on the aisle faces of a few pillars.
     p = lay.pillar_size / 2
     px, py = lay.pillar_x, lay.pillar_y
     for i, j, side in ((1, 0, 1), (4, 0, 1), (2, 2, -1), (5, 2, -1), (3, 1, 1)):
         x, y = px[i], py[j]
         ya, yb = (y + p, y + p + 0.15) if side > 0 else (y - p - 0.15, y - p)
-        out.append(Box((x - 0.25, ya, z0 + 0.8), (x + 0.25, yb, z0 + 1.5), Material.SIGN, (0.75, 0.05, 0.04), floor=k))
+        out.append(
+            Box(
+                (x - 0.25, ya, z0 + 0.8),
+                (x + 0.25, yb, z0 + 1.5),
+                Material.SIGN,
+                (0.75, 0.05, 0.04),
+                floor=k,
+            )
+        )
     # A ticket machine beside the stair core, on the aisle-1 side.
     cx0 = lay.core_x[0]
-    out.append(Box((cx0 - 1.4, a1 + 0.1, z0), (cx0 - 0.8, a1 + 0.6, z0 + 1.7), Material.SIGN, (0.15, 0.30, 0.55), floor=k))
+    out.append(
+        Box(
+            (cx0 - 1.4, a1 + 0.1, z0),
+            (cx0 - 0.8, a1 + 0.6, z0 + 1.7),
+            Material.SIGN,
+            (0.15, 0.30, 0.55),
+            floor=k,
+        )
+    )
     # Service pipes along part of the ceiling (their ends are landmarks too).
     pz = (z0 + ch - 0.35, z0 + ch - 0.2)
-    out.append(Box((0.5, a0 - 1.2, pz[0]), (0.55 * lay.width, a0 - 1.05, pz[1]), Material.BEAM, floor=k))
-    out.append(Box((0.35 * lay.width, b1 + 1.05, pz[0]), (lay.width - 0.5, b1 + 1.2, pz[1]), Material.BEAM, floor=k))
+    out.append(
+        Box((0.5, a0 - 1.2, pz[0]), (0.55 * lay.width, a0 - 1.05, pz[1]), Material.BEAM, floor=k)
+    )
+    out.append(
+        Box(
+            (0.35 * lay.width, b1 + 1.05, pz[0]),
+            (lay.width - 0.5, b1 + 1.2, pz[1]),
+            Material.BEAM,
+            floor=k,
+        )
+    )
     return out
 
 

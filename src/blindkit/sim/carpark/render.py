@@ -10,10 +10,8 @@ Per batch of ``F`` views (rays as ``(F, R)`` tensors per component, R pixels in 
 2. *Intersection.* Ray-box by the slab method over all pairs at once; the nearest hit per ray
    and its box come from one ``scatter_reduce(amin)`` on a packed ``(t, box)`` key. Floors
    and ceilings are ray-plane tests with the ramp-zone hole; ramps are sloped rectangles.
-3. *Shading.* Pixels are sorted by material so each procedural texture runs on its own
-   contiguous slice; Lambert from the nearest ceiling lamps with distance falloff, ambient
-   plus daylight near the openings, emissive lamps and sky, optional fog, filmic tone
-   mapping and seeded sensor noise.
+3. *Shading* (:mod:`.shading`): procedural textures per material, Lambert from the nearest
+   ceiling lamps, ambient and daylight, emissive lamps and sky, fog, tone mapping, noise.
 
 No per-pixel Python; the same code runs on CPU and GPU and is deterministic for a seed.
 Depth is z-depth along the optical axis (metres). Selections are arithmetic blends, because
@@ -30,7 +28,8 @@ from torch import Tensor
 from blindkit.sim.carpark.camera import CameraBatch
 from blindkit.sim.carpark.layout import Material
 from blindkit.sim.carpark.scene import Scene
-from blindkit.sim.carpark.textures import NoiseTable, Surface, material_albedo
+from blindkit.sim.carpark.shading import shade
+from blindkit.sim.carpark.textures import NoiseTable
 
 __all__ = ["CarparkRenderer", "RenderOutput"]
 
@@ -310,11 +309,12 @@ class CarparkRenderer:
         cu = (u.reshape(1, -1) - k[:, 2:3]) / k[:, 0:1]  # (F, R)
         cv = (v.reshape(1, -1) - k[:, 3:4]) / k[:, 1:2]
         # World ray directions with camera z = 1, so the ray parameter is the z-depth.
-        d = tuple(rot[:, i, 0:1] * cu + rot[:, i, 1:2] * cv + rot[:, i, 2:3] for i in range(3))
-        inv = tuple(1.0 / (c + (c.abs() < 1e-9).float() * 1e-9) for c in d)
-        t_box, b_box = self._boxes(cams, inv, (ty, tx), cars)  # type: ignore[arg-type]
+        dx, dy, dz = (rot[:, i, 0:1] * cu + rot[:, i, 1:2] * cv + rot[:, i, 2:3] for i in range(3))
+        d = (dx, dy, dz)
+        inv = (_reciprocal(dx), _reciprocal(dy), _reciprocal(dz))
+        t_box, b_box = self._boxes(cams, inv, (ty, tx), cars)
         t_box, b_box = t_box.reshape(nf, -1), b_box.reshape(nf, -1)
-        t_pl, code = self._planes(cams, d)  # type: ignore[arg-type]
+        t_pl, code = self._planes(cams, d)
         box_wins = (t_box <= t_pl) & (t_box < _BIG * 0.5)
         t = torch.minimum(t_box, t_pl)
         sky = t >= _BIG * 0.5
@@ -332,10 +332,26 @@ class CarparkRenderer:
         flo = flo - (kind == _GROUND).long() * (~box_wins) * (flo + 1)
         inst = attr[11].long() * box_wins
         t0 = t * (~sky)
-        p = tuple(pos[:, i, None] + t0 * d[i] for i in range(3))
-        normal = self._normals(d, inv, attr, bw, kind, cams)  # type: ignore[arg-type]
+        p = (pos[:, 0, None] + t0 * dx, pos[:, 1, None] + t0 * dy, pos[:, 2, None] + t0 * dz)
+        normal = self._normals(d, inv, attr, bw, kind, cams)
         col = (attr[6:9] * bw + (1.0 - bw)).permute(1, 2, 0)
-        rgb = self._shade(cams, p, d, t, sky, normal, mat, col, flo, seed)  # type: ignore[arg-type]
+        rgb = shade(
+            self.scene,
+            self.noise,
+            cams,
+            p,
+            d,
+            t,
+            sky,
+            normal,
+            mat,
+            col,
+            flo,
+            seed,
+            self.lamps,
+            self.fog,
+            self.noise_std,
+        )
         return self._to_images(rgb, inst, torch.where(sky, float("inf"), t), (nf, ty, tx), cams)
 
     def _normals(
@@ -376,90 +392,6 @@ class CarparkRenderer:
             bw * face[2] * sign[2] + (1 - bw) * pl_z,
         )
 
-    def _albedo(
-        self,
-        p: tuple[Tensor, Tensor, Tensor],
-        n: tuple[Tensor, Tensor, Tensor],
-        mat: Tensor,
-        col: Tensor,
-        flo: Tensor,
-    ) -> Tensor:
-        """``(F, R, 3)`` albedo, each material textured on its own sorted slice of pixels."""
-        shape = mat.shape
-        m = mat.reshape(-1)
-        order = torch.argsort(m)
-        counts = torch.bincount(m, minlength=len(Material)).tolist()
-        packed = torch.stack([*p, *n, *col.unbind(-1), flo.to(p[0].dtype)], -1).reshape(-1, 10)
-        rows = packed[order].T.contiguous()
-        out = torch.empty(len(m), 3, device=self.device)
-        start = 0
-        for mid, cnt in enumerate(counts):
-            if cnt == 0:
-                continue
-            r = rows[:, start : start + cnt]
-            surf = Surface(r[0], r[1], r[2], r[3], r[4], r[5], r[6:9].T, r[9].long())
-            out[start : start + cnt] = material_albedo(
-                Material(mid), surf, self.scene.layout, self.noise, self.scene.cue_col
-            )
-            start += cnt
-        res = torch.empty_like(out)
-        res[order] = out
-        return res.view(*shape, 3)
-
-    def _shade(
-        self,
-        cams: CameraBatch,
-        p: tuple[Tensor, Tensor, Tensor],
-        d: tuple[Tensor, Tensor, Tensor],
-        t: Tensor,
-        sky: Tensor,
-        n: tuple[Tensor, Tensor, Tensor],
-        mat: Tensor,
-        col: Tensor,
-        flo: Tensor,
-        seed: int,
-    ) -> Tensor:
-        s, light, lay = self.scene, self.scene.lighting, self.scene.layout
-        albedo = self._albedo(p, n, mat, col, flo)
-        irr = light.ambient * (0.8 + 0.2 * n[2].abs())
-        lamp_rgb = torch.tensor(light.lamp_colour, device=self.device)
-        lam = torch.zeros_like(irr)
-        if len(s.lamp_pos) and self.lamps > 0:
-            ok = s.lamp_on[None] & (s.lamp_floor[None] == cams.level[:, None])
-            dist = (s.lamp_pos[None] - cams.position[:, None]).norm(dim=-1) + (~ok) * 1e9
-            dk, ik = dist.topk(min(self.lamps, dist.shape[1]), dim=1, largest=False)
-            for j in range(ik.shape[1]):
-                lp = s.lamp_pos[ik[:, j]]
-                on = (dk[:, j, None] < 1e8).float()
-                vx, vy, vz = (lp[:, i, None] - p[i] for i in range(3))
-                d2 = (vx * vx + vy * vy + vz * vz).clamp_min(0.05)
-                cos = ((vx * n[0] + vy * n[1] + vz * n[2]) * torch.rsqrt(d2)).clamp_min(0.0)
-                lam = lam + on * cos * (9.0 / (d2 + 9.0))
-        x, y = p[0], p[1]
-        edge = torch.minimum(torch.minimum(y, lay.depth - y), lay.width - x).clamp_min(0)
-        day = light.daylight * torch.exp(-edge / 5.0) * float(lay.wall_openings)
-        sky_rgb = torch.tensor(light.sky_colour, device=self.device)
-        irr3 = (
-            irr[..., None]
-            + (light.lamp_intensity * lam)[..., None] * lamp_rgb
-            + day[..., None] * sky_rgb
-        )
-        rgb = albedo * irr3
-        emit = (mat == Material.LIGHT).float()[..., None]
-        rgb = rgb + emit * (col * 2.5 * lamp_rgb - rgb)
-        up = d[2] * torch.rsqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        skyf = sky.float()[..., None]
-        rgb = rgb + skyf * (sky_rgb * (1.1 + 0.4 * up[..., None]).clamp(0.6, 1.6) - rgb)
-        if self.fog > 0:
-            metric = (t * (~sky) + 1e3 * sky) * torch.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-            keep = torch.exp(-self.fog * metric)[..., None]
-            rgb = rgb * keep + torch.tensor(light.fog_colour, device=self.device) * (1 - keep)
-        rgb = (1.0 - torch.exp(-light.exposure * rgb)).clamp_min(0) ** (1 / 2.2)
-        if self.noise_std > 0:
-            g = torch.Generator(device=self.device).manual_seed(int(seed))
-            rgb = rgb + self.noise_std * torch.randn(rgb.shape, generator=g, device=self.device)
-        return rgb.clamp(0.0, 1.0)
-
     def _to_images(
         self,
         rgb: Tensor,
@@ -483,6 +415,11 @@ class CarparkRenderer:
             class_mask=(inst_img > 0).float()[:, None],
             depth=img(depth)[:, 0].contiguous(),
         )
+
+
+def _reciprocal(c: Tensor) -> Tensor:
+    """``1 / c`` with exact zeros nudged to 1e-9 (a ray parallel to a slab)."""
+    return 1.0 / (c + (c.abs() < 1e-9).float() * 1e-9)
 
 
 # The 12 edges of a box as corner pairs (corner bits: x=1, y=2, z=4).

@@ -119,7 +119,9 @@ def _floor_marks(layout: CarparkLayout, x: Tensor, y: Tensor) -> tuple[Tensor, T
             white |= (ax > -1.3) & (ax < 0.2) & (ady < 0.12)
             white |= (ax >= 0.2) & (ax < 1.1) & (ady < 0.5 * (1.0 - (ax - 0.2) / 0.9))
     # Pedestrian crossings: zebra stripes across aisle 1 and aisle 2 at different places.
-    for (ya, yb), xz in zip(layout.aisles, (layout.bay_x0 + 29.0, layout.bay_x0 + 17.0), strict=True):
+    for (ya, yb), xz in zip(
+        layout.aisles, (layout.bay_x0 + 29.0, layout.bay_x0 + 17.0), strict=True
+    ):
         across = (y > ya + 0.3) & (y < yb - 0.3) & ((x - xz).abs() < 1.2)
         white |= across & (torch.remainder(y - ya, 0.8) < 0.4)
     xc, yc = layout.cross_aisle / 2, 0.5 * (layout.aisles[0][1] + layout.aisles[1][0])
