@@ -25,7 +25,10 @@ from blindkit.models import VectorQuantizerEMA
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=10)
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     try:
         import vector_quantize_pytorch
         from vector_quantize_pytorch import VectorQuantize
@@ -38,8 +41,14 @@ def main() -> None:
     z = torch.randn(16, 64, 64, 64)
     ours = VectorQuantizerEMA(512, 64, decay=0.99, beta=0.25, init="random").train()
     theirs = VectorQuantize(
-        dim=64, codebook_size=512, decay=0.99, commitment_weight=0.25, rotation_trick=False,
-        accept_image_fmap=True, kmeans_init=False, threshold_ema_dead_code=0,
+        dim=64,
+        codebook_size=512,
+        decay=0.99,
+        commitment_weight=0.25,
+        rotation_trick=False,
+        accept_image_fmap=True,
+        kmeans_init=False,
+        threshold_ema_dead_code=0,
     ).train()
 
     def run_ours() -> None:
@@ -59,18 +68,25 @@ def main() -> None:
                 fn()
                 times[k].append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in times.items()}
-    print(json.dumps({
-        "speedup_vs_vector_quantize_pytorch": round(med["vector_quantize_pytorch"] / med["blindkit"], 2),
-        "blindkit_ms": round(1000 * med["blindkit"], 2),
-        "vector_quantize_pytorch_ms": round(1000 * med["vector_quantize_pytorch"], 2),
-        "vector_quantize_pytorch_version": vector_quantize_pytorch.__version__
-        if hasattr(vector_quantize_pytorch, "__version__") else "unknown",
-        "input": [16, 64, 64, 64],
-        "codes": 512,
-        "repeats": args.repeats,
-        "torch_threads": torch.get_num_threads(),
-        "cpu": f"{platform.machine()} x{os.cpu_count()}",
-    }))
+    print(
+        json.dumps(
+            {
+                "speedup_vs_vector_quantize_pytorch": round(
+                    med["vector_quantize_pytorch"] / med["blindkit"], 2
+                ),
+                "blindkit_ms": round(1000 * med["blindkit"], 2),
+                "vector_quantize_pytorch_ms": round(1000 * med["vector_quantize_pytorch"], 2),
+                "vector_quantize_pytorch_version": vector_quantize_pytorch.__version__
+                if hasattr(vector_quantize_pytorch, "__version__")
+                else "unknown",
+                "input": [16, 64, 64, 64],
+                "codes": 512,
+                "repeats": args.repeats,
+                "torch_threads": torch.get_num_threads(),
+                "cpu": f"{platform.machine()} x{os.cpu_count()}",
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -52,7 +52,10 @@ def main() -> None:
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--size", type=int, default=128)
     p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = p.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     pairs = _batch(args.batch, args.size)
     images = {"image": pairs["image"]}

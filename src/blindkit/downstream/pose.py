@@ -15,8 +15,6 @@ Example:
 
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -203,8 +201,3 @@ def matrix_from_ypr(yaw: Tensor, pitch: Tensor, roll: Tensor) -> Tensor:
         -1,
     )
     return m.reshape(*yaw.shape, 3, 3)
-
-
-def deg(x: float) -> float:
-    """Degrees to radians (a readable helper for configuration defaults)."""
-    return x * math.pi / 180.0
