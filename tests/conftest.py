@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -11,8 +10,9 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 COCO128 = REPO.parent / "shared" / "data" / "coco128"
 
-# Two cores: keep intra-op threads bounded so parallel helpers and CI do not thrash.
-torch.set_num_threads(min(2, os.cpu_count() or 1))
+# One intra-op thread: the tests' tiny models gain little from a second, and on a shared
+# 2-core machine two threads per process spin-wait on each other (measured 7x slower).
+torch.set_num_threads(1)
 
 TINY_NET = dict(channels=32, res_blocks=1, res_channels=8, embed_dim=16, num_codes=32)
 
