@@ -29,9 +29,13 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests plugins tools
 	$(VENV)/bin/mypy
 
-## Benchmarks: each prints one JSON line
-bench: $(STAMP)
-	for f in tests/benchmarks/*.py; do $(PY) $$f; done
+## Benchmarks: each prints one JSON line. Their own environment: vector-quantize-pytorch is a
+## comparison, not a dependency.
+BENCH := .venv-bench
+bench:
+	test -x $(BENCH)/bin/python || $(PYTHON) -m venv $(BENCH)
+	$(BENCH)/bin/python -m pip install -q -c constraints/cpu.txt -e . vector-quantize-pytorch
+	for f in tests/benchmarks/*.py; do $(BENCH)/bin/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) build dist .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(BENCH) build dist .pytest_cache .mypy_cache .ruff_cache
