@@ -415,8 +415,8 @@ def main(argv: Sequence[str]) -> int:
         "--threads",
         type=int,
         default=1,
-        help="torch CPU threads (1: on a shared 2-core CPU one thread was 5x faster than two; "
-        "0 keeps torch's default)",
+        help="torch CPU threads (1: on a shared 2-core CPU one thread was several times faster "
+        "than two; 0 keeps torch's default)",
     )
     args = ap.parse_args(list(argv))
     try:
