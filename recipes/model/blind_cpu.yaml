@@ -1,5 +1,7 @@
 blindkit_recipe: 1
-# The blind Siamese VQ-VAE-2 sized for a CPU (64 channels, 256 codes per level; 64 px input).
+# The blind Siamese VQ-VAE-2 sized for a CPU (64 channels, 256 codes per level; 64 px input),
+# with the objective docs/blindness.md measured (code-agreement L_l, L_o per image pixel,
+# omega off for the first quarter of the run, ramped over the second).
 #   blindkit fit --config model/blind_cpu --config data/coco_person --config trainer/cpu
 model:
   class_path: blind
@@ -10,3 +12,7 @@ model:
     gamma_q: 1.0
     gamma_o: 1.0
     omega: 1.0
+    latent_loss: code
+    overlay_area: image
+    omega_warmup: 0.25
+    omega_ramp: 0.25

@@ -39,7 +39,7 @@ def test_gradient_of_l_r_vanishes_inside_mask(tiny_net_kwargs):
 @pytest.mark.parametrize("target", ["detach", "joint"])
 def test_latent_target_stop_gradient(target, tiny_net_kwargs):
     net = VQVAE2(**tiny_net_kwargs)
-    task = BlindTask(net, latent_target=target, latent_space="pre")
+    task = BlindTask(net, latent_loss="l1", latent_target=target, latent_space="pre")
     batch = _batch(2)
     enc = net.encode(torch.cat([batch["image"], batch["overlay"]]), update=False)
     loss = task._latent_pair(enc, 2)
@@ -79,7 +79,10 @@ def test_batch_contract_errors_name_the_key():
 
 def test_non_finite_loss_names_step_and_term(tiny_net_kwargs):
     task = BlindTask(VQVAE2(**tiny_net_kwargs))
-    terms = {"loss": torch.tensor(float("nan")), "loss_r": torch.tensor(1.0),
-             "loss_o": torch.tensor(float("inf"))}
+    terms = {
+        "loss": torch.tensor(float("nan")),
+        "loss_r": torch.tensor(1.0),
+        "loss_o": torch.tensor(float("inf")),
+    }
     with pytest.raises(NonFiniteLossError, match=r"step 0 .*'loss_o'"):
         task.check_finite(terms)

@@ -102,3 +102,26 @@ def test_real_network_leaks_where_the_object_is(tiny_ckpts: dict[str, Path]) -> 
     ident = acc.summary()["identical_codes"]["bottom"]  # type: ignore[index]
     # Barely trained (2 steps), the encoder is far from blind: codes change under the object.
     assert ident["inside"] < ident["outside"] <= 1.0
+
+
+def test_shift_ratio_by_hand() -> None:
+    """Shift over spread; the same background twice in a row is no pair of images."""
+    top = torch.zeros(3, 4, 4, dtype=torch.long)
+    bot_c = torch.zeros(3, 8, 8, dtype=torch.long)
+    bot_c[1] = 4  # images 0 and 2 are one background (0), image 1 another (4)
+    bot_o = bot_c.clone()
+    bot_o[:, 0, :] += 2  # the object moves one row of 8 of the bottom grid by 2
+    acc = LeakageAccumulator()
+    acc.update(_encoding(top, bot_c), _encoding(top, bot_o), torch.zeros(3, 1, 32, 32))
+    # latent: [top (upsampled) ; bottom] = 8 channels; the shift is 2 on 1/8 of the bottom
+    # half: 2 * (1/8) * (1/2) per image; the spread |e_0 - e_1| = |e_1 - e_2| = 4 on the half
+    shift, spread = 2 * (1 / 8) * 0.5, 4 * 0.5
+    assert acc.shift_ratio() == pytest.approx(shift / spread)
+    assert acc.summary()["latent_shift_ratio"] == pytest.approx(shift / spread)
+    same = LeakageAccumulator()
+    same.update(
+        _encoding(top[:2], bot_c[[0, 0]]),
+        _encoding(top[:2], bot_o[[0, 0]]),
+        torch.zeros(2, 1, 32, 32),
+    )
+    assert same.shift_ratio() is None  # two pastes on one background: no spread to read it by

@@ -3,7 +3,12 @@ from __future__ import annotations
 import pytest
 import torch
 
-from blindkit.evaluation.probe import probe_features, train_linear_probe, wilson_interval
+from blindkit.evaluation.probe import (
+    _grouped_split,
+    probe_features,
+    train_linear_probe,
+    wilson_interval,
+)
 
 
 def test_wilson_interval_known_values() -> None:
@@ -38,6 +43,7 @@ def test_probe_separates_latents_that_differ(pooling: str) -> None:
         probe_features(clean, pooling),  # type: ignore[arg-type]
         probe_features(over, pooling),  # type: ignore[arg-type]
         features=pooling,
+        test_fraction=0.3,
     )
     assert res.accuracy >= 0.95
     assert res.ci_low > 0.5  # "not blind", with confidence
@@ -66,3 +72,18 @@ def test_probe_needs_pairs() -> None:
         train_linear_probe(x, x)
     with pytest.raises(ValueError, match=r"\(N, F\)"):
         train_linear_probe(torch.randn(5, 4), torch.randn(5, 3))
+
+
+def test_pairs_of_one_background_stay_on_one_side() -> None:
+    """An overlay set pastes onto each held-out background several times: those pairs share
+    a clean latent and must not be split between training and held-out data."""
+    backgrounds = torch.randn(7, 5, generator=torch.Generator().manual_seed(0))
+    group = torch.arange(60) % 7
+    clean = backgrounds[group]
+    for seed in range(5):
+        test, train = _grouped_split(clean, 0.5, seed)
+        assert len(test) + len(train) == 60 and len(test) > 0 and len(train) > 0
+        assert not set(group[test].tolist()) & set(group[train].tolist())
+    # distinct clean rows: an ordinary pair split of the requested size
+    test, train = _grouped_split(torch.randn(60, 5), 0.5, 0)
+    assert len(test) == 30 and len(train) == 30

@@ -8,6 +8,14 @@ from blindkit.cli import main as blindkit_main
 from blindkit.evaluation import evaluate, validate
 
 
+def validate_file(path: Path) -> dict:
+    import json
+
+    metrics = json.loads(path.read_text())
+    validate(metrics)
+    return metrics
+
+
 @pytest.mark.realdata
 def test_evaluate_on_a_coco128_overlay_set(
     coco128_root: Path, tiny_ckpts: dict[str, Path], tmp_path: Path
@@ -47,3 +55,34 @@ def test_evaluate_on_a_coco128_overlay_set(
         person["images"]["telea"]["inside"]["mse"] < person["images"]["identity"]["inside"]["mse"]
     )
     assert (tmp_path / "eval" / "grid_person.png").is_file()
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("recipe", ["coco_person_blind", "coco_car_blind"])
+def test_evaluate_config_on_a_shipped_blind_recipe(
+    recipe: str,
+    coco128_root: Path,
+    tiny_ckpts: dict[str, Path],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``evaluate --config`` composes the recipe's pairs as training does (was: 'batch has no
+    overlay' on every real-data recipe)."""
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])  # the recipes' paths are relative
+    rc = blindkit_main(
+        [
+            "evaluate",
+            "--ckpt",
+            str(tiny_ckpts["blind"]),
+            "--config",
+            recipe,
+            "--out",
+            str(tmp_path),
+            "--max-images",
+            "8",
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    metrics = validate_file(tmp_path / "metrics.json")
+    assert metrics["classes"]["all"]["n_images"] == 8

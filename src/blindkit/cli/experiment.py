@@ -15,6 +15,10 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
         "blindkit.experiments.quickstart:main",
         "the main job: car-blind training on generated data, evaluation, report",
     ),
+    "blindness": (
+        "blindkit.experiments.blindness:main",
+        "the ablation of the Siamese objective: baseline and blind variants, held-out scores",
+    ),
     "carpark": (
         "blindkit.experiments.carpark:main",
         "the paper's car-park localisation tables (cross-floor, cross-run)",

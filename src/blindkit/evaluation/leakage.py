@@ -13,6 +13,11 @@ the **fraction of each cell that M covers** (area average), and that fraction we
 cell (``1 - fraction`` outside), the same convention as the image metrics. Differences
 outside M are expected near the object (receptive fields are wider than a cell); far from
 it they mean the object changed the code of unrelated content.
+
+The **latent shift ratio** puts the shift on a scale: ``mean |e(x_c') - e(x_c)|`` over the
+whole latent, divided by ``mean |e(x_i) - e(x_j)|`` over pairs of *different* held-out images
+(neighbours in a batch whose clean latents differ). 0 is perfectly blind; it is comparable
+between networks whose latents have different scales.
 """
 
 from __future__ import annotations
@@ -92,6 +97,7 @@ class LeakageAccumulator:
     min_area: float = 1.0
     _values: dict[str, list[float]] = field(default_factory=dict)
     _scale: dict[str, list[float]] = field(default_factory=lambda: {lv: [] for lv in LEVELS})
+    _shift: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     skipped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REGIONS, 0))
     n_images: int = 0
 
@@ -110,6 +116,21 @@ class LeakageAccumulator:
                     self._values.setdefault(key, []).extend(fig[stat][keep].double().tolist())
         for level, (q_c, _) in _levels(clean).items():
             self._scale[level].extend(q_c.detach().float().abs().flatten(1).mean(1).tolist())
+        e_c, e_o = clean.latent().detach().float(), overlay.latent().detach().float()
+        self._shift[0] += float((e_o - e_c).abs().flatten(1).mean(1).sum())
+        self._shift[1] += e_c.shape[0]
+        if e_c.shape[0] > 1:
+            between = (e_c[1:] - e_c[:-1]).abs().flatten(1).mean(1)
+            differ = between > 0  # the same background pasted twice is no pair of images
+            self._shift[2] += float(between[differ].sum())
+            self._shift[3] += int(differ.sum())
+
+    def shift_ratio(self) -> float | None:
+        """The latent shift ratio (``None`` without two different images)."""
+        n_shift, n_pairs = self._shift[1], self._shift[3]
+        if n_shift == 0 or n_pairs == 0 or self._shift[2] <= 0:
+            return None
+        return (self._shift[0] / n_shift) / (self._shift[2] / n_pairs)
 
     def _mean(self, key: str) -> float | None:
         vals = self._values.get(key, [])
@@ -120,9 +141,10 @@ class LeakageAccumulator:
 
         Returns:
             ``{"latent_abs_diff": {level: {region: float|None}}, "identical_codes": {...},
-            "latent_abs_mean": {level: float|None}, "n_images": int, "skipped": {region: int}}``.
+            "latent_abs_mean": {level: float|None}, "latent_shift_ratio": float|None,
+            "n_images": int, "skipped": {region: int}}``.
             ``latent_abs_mean`` is the mean ``|e_c|``, the scale ``latent_abs_diff`` is read
-            against.
+            against; ``latent_shift_ratio`` the shift over the spread between images.
         """
 
         def table(stat: str) -> dict[str, dict[str, float | None]]:
@@ -133,6 +155,7 @@ class LeakageAccumulator:
             "latent_abs_diff": table("abs_diff"),
             "identical_codes": table("identical"),
             "latent_abs_mean": scale,
+            "latent_shift_ratio": self.shift_ratio(),
             "n_images": self.n_images,
             "skipped": dict(self.skipped),
         }

@@ -10,6 +10,12 @@ linear reader); 100% means the object is plainly in the latent.
 Pairs stay together: ``e_c`` and ``e_c'`` of one image are both in the training split or
 both in the held-out split, so the probe is never tested on the twin of a training sample.
 With identical latents each held-out pair gets one right and one wrong: exactly 50%.
+
+Backgrounds stay together too: an overlay set pastes objects onto the same held-out
+background several times, and those pairs share one clean latent. They are grouped by that
+clean latent (identical rows) and each group lies wholly in the training or the held-out
+split; otherwise the probe could memorise the few clean latents and call everything else
+overlaid, reporting leakage where there is only repetition.
 """
 
 from __future__ import annotations
@@ -115,10 +121,32 @@ def _fit(x: Tensor, y: Tensor, l2: float, max_iter: int) -> tuple[Tensor, Tensor
     return w.detach(), b.detach()
 
 
+def _grouped_split(clean: Tensor, test_fraction: float, seed: int) -> tuple[Tensor, Tensor]:
+    """Held-out and training pair indices; pairs with identical clean rows share a side."""
+    n = clean.shape[0]
+    g = torch.Generator().manual_seed(seed)
+    groups = torch.unique(clean, dim=0, return_inverse=True)[1]
+    n_groups = int(groups.max()) + 1
+    want = min(n - 2, max(1, round(n * test_fraction)))
+    if n_groups < 2 or n_groups == n:  # one clean image, or all distinct: a pair split
+        perm = torch.randperm(n, generator=g)
+        return perm[:want], perm[want:]
+    sizes = torch.bincount(groups, minlength=n_groups)
+    order = torch.randperm(n_groups, generator=g)
+    # the fewest whole groups, in random order, that reach the wanted held-out size; at
+    # least one group on each side
+    take = int((sizes[order].cumsum(0) < want).sum()) + 1
+    take = min(max(take, 1), n_groups - 1)
+    is_test = torch.zeros(n_groups, dtype=torch.bool)
+    is_test[order[:take]] = True
+    mask = is_test[groups]
+    return mask.nonzero().flatten(), (~mask).nonzero().flatten()
+
+
 def train_linear_probe(
     clean: Tensor,
     overlay: Tensor,
-    test_fraction: float = 0.3,
+    test_fraction: float = 0.5,
     seed: int = 0,
     l2: float = 1e-2,
     max_iter: int = 200,
@@ -130,7 +158,8 @@ def train_linear_probe(
     Args:
         clean: ``(N, F)`` features of ``e_c`` (row ``i`` pairs with ``overlay[i]``).
         overlay: ``(N, F)`` features of ``e_c'``.
-        test_fraction: fraction of pairs held out (at least one pair).
+        test_fraction: fraction of pairs held out (at least one pair); whole groups of pairs
+            that share a clean latent are held out together, so the fraction is approximate.
         seed: seed of the pair split.
         l2: L2 penalty on the weights (features are standardised with training statistics).
         max_iter: L-BFGS iterations.
@@ -148,10 +177,7 @@ def train_linear_probe(
     n = clean.shape[0]
     if n < 4:
         raise ValueError(f"the probe needs at least 4 pairs, got {n}")
-    g = torch.Generator().manual_seed(seed)
-    perm = torch.randperm(n, generator=g)
-    n_test = min(n - 2, max(1, round(n * test_fraction)))
-    test_idx, train_idx = perm[:n_test], perm[n_test:]
+    test_idx, train_idx = _grouped_split(clean, test_fraction, seed)
 
     def stack(idx: Tensor) -> tuple[Tensor, Tensor]:
         x = torch.cat([clean[idx], overlay[idx]]).double()

@@ -103,11 +103,13 @@ def _leakage_tables(metrics: dict[str, Any]) -> list[str]:
     lines = [
         "Mean |e_c' − e_c| of the quantised maps and the fraction of identical codes, per level "
         "(top grid H/8, bottom grid H/4), with M brought to each grid as the covered fraction "
-        "of each cell. A blind encoder has zero difference and all codes identical inside M.",
+        "of each cell. A blind encoder has zero difference and all codes identical inside M. "
+        "The shift ratio is mean |e_c' − e_c| over the whole latent divided by mean |e_i − e_j| "
+        "between different images (0 = blind).",
         "",
         "| Class | Network | level | abs diff in M | abs diff outside | identical in M | "
-        "identical outside | mean abs e_c |",
-        "|---|---|---|---:|---:|---:|---:|---:|",
+        "identical outside | mean abs e_c | shift ratio |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
     for cls, c in metrics["classes"].items():
         for key, leak in c["leakage"].items():
@@ -116,7 +118,8 @@ def _leakage_tables(metrics: dict[str, Any]) -> list[str]:
                 lines.append(
                     f"| {cls} | {methods[key]['label']} | {level} | {_fmt(d['inside'], 4)} | "
                     f"{_fmt(d['outside'], 4)} | {_fmt(s['inside'])} | {_fmt(s['outside'])} | "
-                    f"{_fmt(leak['latent_abs_mean'][level], 4)} |"
+                    f"{_fmt(leak['latent_abs_mean'][level], 4)} | "
+                    f"{_fmt(leak.get('latent_shift_ratio'), 3)} |"
                 )
     lines += [
         "",
@@ -164,6 +167,34 @@ def _codebook_table(metrics: dict[str, Any]) -> list[str]:
     return lines
 
 
+#: How far below the non-blind baseline the model may fall outside M and still count as
+#: "as good an encoder everywhere except the class" (``docs/blindness.md``).
+OUTSIDE_TOLERANCE_DB = 1.0
+
+
+def _collapse_verdict(cls: str, c: dict[str, Any]) -> list[str]:
+    """One line: is the model within OUTSIDE_TOLERANCE_DB of the baseline outside M?"""
+    images = c["images"]
+    if "vqvae_baseline" not in images:
+        return []
+    model = images["model"]["outside"]["psnr"]
+    base = images["vqvae_baseline"]["outside"]["psnr"]
+    if model is None or base is None:
+        return []
+    gap = model - base
+    ok = gap >= -OUTSIDE_TOLERANCE_DB
+    verdict = (
+        f"within {OUTSIDE_TOLERANCE_DB:g} dB of the non-blind baseline outside M"
+        if ok
+        else f"**not** within {OUTSIDE_TOLERANCE_DB:g} dB of the non-blind baseline outside M "
+        "(it reconstructs what it should keep worse: a sign of collapse, see docs/blindness.md)"
+    )
+    return [
+        f"**{cls}**: the model is {verdict}: {model:.2f} dB vs {base:.2f} dB ({gap:+.2f} dB).",
+        "",
+    ]
+
+
 def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = None) -> str:
     """The Markdown text of ``report.md`` for a metrics dict."""
     data = metrics["data"]
@@ -193,6 +224,7 @@ def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = 
                 f"({s['model_minus_telea_psnr_db']:+.2f} dB)."
             )
             lines.append("")
+        lines += _collapse_verdict(cls, c)
     for region in ("inside", "outside", "whole"):
         lines += [f"## {_REGION_TITLES[region]}", "", *_image_table(metrics, region), ""]
     lines += ["## Latent leakage", "", *_leakage_tables(metrics), ""]

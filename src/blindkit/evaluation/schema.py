@@ -90,10 +90,20 @@ METRICS_SCHEMA: dict[str, Any] = {
                 "latent_abs_diff": _per_level(_per_region(_NUM_OR_NULL)),
                 "identical_codes": _per_level(_per_region(_FRACTION_OR_NULL)),
                 "latent_abs_mean": _per_level(_NUM_OR_NULL),
+                "latent_shift_ratio": _NUM_OR_NULL,
                 "n_images": _COUNT,
                 "skipped": _per_region(_COUNT),
                 "probe": {"$ref": "#/$defs/probe"},
-            }
+            },
+            # latent_shift_ratio came later: files written before it still validate
+            required=[
+                "latent_abs_diff",
+                "identical_codes",
+                "latent_abs_mean",
+                "n_images",
+                "skipped",
+                "probe",
+            ],
         ),
         "codebook_level": _obj(
             {

@@ -9,7 +9,7 @@ quick alternative (its ``val_dataloader``); its images are one class, named ``al
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,11 +34,15 @@ class EvalSource:
         class_name: the class the overlays show.
         loader: yields dicts with ``image``, ``overlay``, ``overlay_mask`` batches.
         max_images: stop after this many images (``None``: all).
+        compose: turns a loader batch without ``overlay`` into one with it (a datamodule
+            that pastes the objects on the device, as :class:`~blindkit.data.BlindDataModule`
+            does in ``on_after_batch_transfer``); ``None`` when batches are complete.
     """
 
     class_name: str
     loader: Any
     max_images: int | None = None
+    compose: Callable[[dict[str, Any]], dict[str, Any]] | None = None
 
     def __len__(self) -> int:
         """Batches :meth:`batches` will yield (for progress bars); 0 when unknown."""
@@ -55,6 +59,8 @@ class EvalSource:
         """``(x_c, x_c', M)`` batches, cut at ``max_images``."""
         seen = 0
         for batch in self.loader:
+            if self.compose is not None and "overlay" not in batch:
+                batch = self.compose(batch)
             for key in ("image", "overlay", "overlay_mask"):
                 if key not in batch:
                     raise EvaluationError(
@@ -138,5 +144,12 @@ def recipe_sources(
     loader = dm.val_dataloader()
     first = next(iter(loader))
     size = [int(v) for v in first["image"].shape[-2:]] if "image" in first else [0, 0]
-    source = EvalSource(RECIPE_CLASS, loader, max_images)
+    compose = None
+    make_pairs = getattr(dm, "compose", None)
+    if callable(make_pairs):  # pairs made on the device, as in training
+
+        def compose(batch: dict[str, Any]) -> dict[str, Any]:
+            return dict(make_pairs(batch, train=False)[0])
+
+    source = EvalSource(RECIPE_CLASS, loader, max_images, compose)
     return [source], {"source": "recipe", "path": str(config), "size": size}

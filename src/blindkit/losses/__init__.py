@@ -2,6 +2,7 @@
 
 from blindkit.losses.blindness import (
     BlindLossTerms,
+    code_agreement_loss,
     masked_mse,
     masked_reconstruction_loss,
     quantization_loss,
@@ -14,6 +15,7 @@ from blindkit.losses.blindness import (
 
 __all__ = [
     "BlindLossTerms",
+    "code_agreement_loss",
     "masked_mse",
     "masked_reconstruction_loss",
     "quantization_loss",

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import torch
 from torch import Tensor
 
 from blindkit.models.vqvae2 import VQVAE2Encoding
 
 __all__ = [
     "BlindLossTerms",
+    "code_agreement_loss",
     "masked_mse",
     "masked_reconstruction_loss",
     "quantization_loss",
@@ -71,13 +71,52 @@ def siamese_latent_loss(e_overlay: Tensor, e_clean: Tensor) -> Tensor:
     return (e_overlay.float() - e_clean.float()).abs().mean()
 
 
-def siamese_reconstruction_loss(x_clean: Tensor, recon_overlay: Tensor, mask: Tensor) -> Tensor:
-    """L_o, eq. (6): ``||(x_c - D(e_c')) ⊙ M||_2``, normalised by the mask's area.
+def code_agreement_loss(pre_overlay: Tensor, code_clean: Tensor) -> Tensor:
+    """L_l of eq. (5) in a form whose gradient vanishes where the codes agree (a departure).
+
+    ``mean ||E(x_c') - sg[e_c]||^2``: the overlaid arm's *pre-quantisation* vectors are
+    pulled onto the *codes* the clean arm chose, a commitment term whose target is the other
+    arm's code. Once every vector quantises to the clean code, eq. (5) is zero too.
+
+    Why not eq. (5) as written: ``||e_c' - e_c||_1`` on quantised latents reaches the encoder
+    only through the straight-through estimator, whose gradient ``sign(e_c' - e_c)`` has the
+    same size however close ``E(x_c')`` already is, points by the overlaid *code* rather than
+    the encoder output, and never vanishes where the codes cannot agree (inside M the clean
+    content is unseen). Here the gradient is proportional to the distance from the clean code.
+    Its scale follows the latent's; pair it with ``BlindTask(balance="gradnorm")``.
+
+    Args:
+        pre_overlay: ``(B, D, h, w)`` pre-quantisation map of x_c' at one level.
+        code_clean: ``(B, D, h, w)`` quantised map of x_c at the same level (detached here).
+    """
+    return (pre_overlay.float() - code_clean.detach().float()).pow(2).mean()
+
+
+def siamese_reconstruction_loss(
+    x_clean: Tensor, recon_overlay: Tensor, mask: Tensor, area: str = "mask"
+) -> Tensor:
+    """L_o, eq. (6): ``||(x_c - D(e_c')) ⊙ M||_2``, as a mean squared error.
 
     The decoded overlaid image must look like the clean one inside M: the class is not
     reconstructed. Pixels outside M send no gradient.
+
+    Args:
+        x_clean: ``(B, C, H, W)`` x_c.
+        recon_overlay: ``(B, C, H, W)`` D(e_c').
+        mask: ``(B, 1, H, W)`` M.
+        area: what the squared error is divided by. ``"mask"``: the mask's area, a per-pixel
+            mean inside M whatever the object's size. ``"image"``: the images' area, so a pixel
+            inside M weighs what a pixel of L_r weighs (eq. 6 is an unnormalised norm, like
+            eq. 3; this keeps their ratio). With ``"mask"`` a 10 % object gives each of its
+            pixels about twenty times the weight of a reconstructed pixel, and the clean
+            content behind the object cannot be known: see ``docs/blindness.md``.
     """
-    return masked_mse(x_clean, recon_overlay, mask)
+    if area == "mask":
+        return masked_mse(x_clean, recon_overlay, mask)
+    if area == "image":
+        sq = (x_clean.float() - recon_overlay.float()).pow(2) * mask.float()
+        return sq.sum() / float(x_clean[:, :1].numel() * x_clean.shape[1])
+    raise ValueError(f"area must be 'mask' or 'image', got {area!r}")
 
 
 def siamese_loss(l_l: Tensor, l_o: Tensor, gamma_o: float) -> Tensor:
@@ -112,8 +151,3 @@ class BlindLossTerms(NamedTuple):
             "loss_l": self.latent,
             "loss_o": self.overlay_recon,
         }
-
-
-def zero_like(t: Tensor) -> Tensor:
-    """A scalar zero on ``t``'s device, attached to nothing."""
-    return torch.zeros((), device=t.device)

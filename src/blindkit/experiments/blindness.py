@@ -1,0 +1,544 @@
+"""``blindkit experiment blindness``: the ablation harness of the Siamese objective.
+
+For each dataset it trains the non-blind baseline (:class:`~blindkit.tasks.VQVAETask`) and
+each named blind variant (:class:`~blindkit.tasks.BlindTask` with other arguments) at an equal
+budget — the same network, steps, batches and seed, through ``blindkit fit`` and the shipped
+recipes — and scores every one on held-out data with :func:`blindkit.evaluation.evaluate`:
+
+* ``carpark``: the car-park simulator's Siamese pairs (the same view rendered without and
+  with cars; ``recipes/quickstart.yaml``), scored on held-out *rendered* pairs (another seed:
+  other cars, light and lamps) and on a fixed *pasted* overlay set made from them;
+* ``coco_person`` / ``coco_car``: COCO128 (``--coco-root``) with the recipes
+  ``coco_person_blind`` / ``coco_car_blind`` (training split only), scored on a fixed pasted
+  overlay set made from the held-out images only.
+
+``OUT/results.json`` and ``OUT/results.md`` hold one row per dataset, evaluation set and
+variant (means ± standard deviations over ``--seeds``), ``OUT/<dataset>.png`` a picture.
+Everything a stage writes stays in ``OUT/<dataset>/``; a checkpoint already there for the
+same recipe, preset and seed is reused (``--force`` trains again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+
+__all__ = ["DATASETS", "PRESETS", "VARIANTS", "BlindnessPreset", "main", "run_blindness"]
+
+#: The blind variants the harness knows: name -> (what it is, ``model.init_args`` of the
+#: ``BlindTask``). Each is merged over the dataset's recipe, so ``shipped`` is the recipe as
+#: it ships and every other variant states all it changes.
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "paper": (
+        "eq. (8) exactly: L1 on the quantised latent (eq. 5), L_o per mask pixel, omega 1 "
+        "from step 0 (recipes/model/blind_paper.yaml)",
+        {
+            "latent_loss": "l1",
+            "latent_space": "quantized",
+            "overlay_area": "mask",
+            "balance": "none",
+            "omega": 1.0,
+            "omega_warmup": 0.0,
+            "omega_ramp": 0.0,
+        },
+    ),
+    "paper_w005": (
+        "eq. (8) with omega 0.05 (the non-collapsing end of the paper's form)",
+        {
+            "latent_loss": "l1",
+            "latent_space": "quantized",
+            "overlay_area": "mask",
+            "balance": "none",
+            "omega": 0.05,
+            "omega_warmup": 0.0,
+            "omega_ramp": 0.0,
+        },
+    ),
+    "code": (
+        "the paper's form but L_l as code agreement (x_c' pre-quantised onto the clean codes)",
+        {
+            "latent_loss": "code",
+            "overlay_area": "mask",
+            "balance": "none",
+            "omega": 1.0,
+            "omega_warmup": 0.0,
+            "omega_ramp": 0.0,
+        },
+    ),
+    "code_image": (
+        "code agreement, and L_o per image pixel (the scale of L_r), omega 1 from step 0",
+        {
+            "latent_loss": "code",
+            "overlay_area": "image",
+            "balance": "none",
+            "omega": 1.0,
+            "omega_warmup": 0.0,
+            "omega_ramp": 0.0,
+        },
+    ),
+    "code_gradnorm": (
+        "code agreement, L_S rescaled so its gradient at the shared layer is 0.3x L_VQ's",
+        {
+            "latent_loss": "code",
+            "overlay_area": "mask",
+            "balance": "gradnorm",
+            "omega": 0.3,
+            "omega_warmup": 0.0,
+            "omega_ramp": 0.0,
+        },
+    ),
+    "shipped": (
+        "the recipe's model as shipped: code agreement, L_o per image pixel, omega 0 for the "
+        "first 25 % of the steps, ramped to 1 over the next 25 %",
+        {},
+    ),
+}
+
+#: Datasets: name -> (base recipe, held-out evaluation sets).
+DATASETS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "carpark": ("quickstart", ("rendered", "pasted")),
+    "coco_person": ("coco_person_blind", ("pasted",)),
+    "coco_car": ("coco_car_blind", ("pasted",)),
+}
+
+
+@dataclass(frozen=True)
+class BlindnessPreset:
+    """Sizes of one harness run (every field named: read it in a diff).
+
+    Args:
+        name: the preset's name.
+        steps: optimiser steps of every training (baseline and variants alike).
+        image_size: side of the images in pixels.
+        batch_size: backgrounds per step.
+        net: ``VQVAE2`` arguments (empty: the recipe's network).
+        carpark_pairs: rendered Siamese training pairs of the car park.
+        carpark_eval_pairs: held-out rendered pairs (another seed).
+        carpark_floors: storeys of the rendered car park.
+        overlay_set_n: samples of each fixed pasted overlay set.
+        eval_batch: images per forward pass in evaluation.
+    """
+
+    name: str
+    steps: int
+    image_size: int = 64
+    batch_size: int = 16
+    net: dict[str, Any] = field(default_factory=dict)
+    carpark_pairs: int = 800
+    carpark_eval_pairs: int = 400
+    carpark_floors: int = 3
+    overlay_set_n: int = 400
+    eval_batch: int = 50
+
+
+PRESETS: dict[str, BlindnessPreset] = {
+    # The recipes' 64 px CPU network; 800 steps each, about 4 minutes on one core.
+    "small": BlindnessPreset(name="small", steps=800),
+    # Seconds per training: the tests run this end to end.
+    "tiny": BlindnessPreset(
+        name="tiny",
+        steps=6,
+        image_size=32,
+        batch_size=4,
+        net={"channels": 16, "res_blocks": 1, "res_channels": 8, "embed_dim": 8, "num_codes": 16},
+        carpark_pairs=24,
+        carpark_eval_pairs=16,
+        carpark_floors=2,
+        overlay_set_n=16,
+        eval_batch=8,
+    ),
+}
+
+
+class BlindnessError(RuntimeError):
+    """A stage of the harness failed; the message names the stage and where to look."""
+
+
+class _Log:
+    def __init__(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def __call__(self, msg: str) -> None:
+        print(f"[blindness {time.perf_counter() - self.t0:7.1f}s] {msg}", flush=True)
+
+
+def _write_yaml(path: Path, doc: dict[str, Any], comment: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = yaml.safe_dump({"blindkit_recipe": 1, **doc}, sort_keys=False)
+    path.write_text(f"# {comment}\n{text}")
+    return path
+
+
+def _preset_fragment(p: BlindnessPreset, dataset: str) -> dict[str, Any]:
+    """Steps, sizes and quiet trainer settings shared by every training of the preset."""
+    frag: dict[str, Any] = {
+        "trainer": {
+            "max_steps": p.steps,
+            "enable_progress_bar": False,
+            "enable_model_summary": False,
+            "check_val_every_n_epoch": 1_000_000,  # the harness evaluates; no validation
+            "num_sanity_val_steps": 0,
+            "callbacks": [
+                {
+                    "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                    "init_args": {"save_on_train_epoch_end": True, "save_last": True},
+                }
+            ],
+        },
+        "data": {"init_args": {"image_size": p.image_size, "batch_size": p.batch_size}},
+    }
+    if dataset == "carpark":
+        frag["data"]["init_args"]["cutout_size"] = p.image_size
+    else:  # the recipes' single persistent worker costs start-up time for short runs
+        frag["data"]["init_args"].update(num_workers=0, persistent_workers=False)
+    if p.net:
+        frag["model"] = {"init_args": {"net": {"class_path": "vqvae2", "init_args": p.net}}}
+    return frag
+
+
+def _coco_fragment(root: Path) -> dict[str, Any]:
+    from blindkit.recipe import load_recipe
+
+    src = load_recipe("data/coco_person")["data"]["init_args"]["sources"][0]
+    init = dict(src["init_args"])
+    init["annotation_file"] = str(root / "annotations" / "instances_train2017.json")
+    init["image_dir"] = str(root / "train2017")
+    return {"data": {"init_args": {"sources": [{**src, "init_args": init}]}}}
+
+
+@dataclass
+class _Dataset:
+    """What one dataset needs: its training configs and its held-out evaluation sets."""
+
+    name: str
+    base: str
+    configs: list[Path]
+    eval_sets: dict[str, Path]
+
+
+def _prepare(
+    name: str, out: Path, p: BlindnessPreset, coco_root: Path, seed: int, log: _Log
+) -> _Dataset:
+    from blindkit.data.datamodule import BlindDataModule
+    from blindkit.data.overlay_set_cli import make_overlay_set
+    from blindkit.data.recipe_data import datamodule_from_recipes
+    from blindkit.experiments import quickstart as qs
+
+    base, sets = DATASETS[name]
+    root = out / name
+    configs = [_write_yaml(root / "recipe_preset.yaml", _preset_fragment(p, name), p.name)]
+    held_frag: dict[str, Any]
+    eval_sets: dict[str, Path] = {}
+    if name == "carpark":
+        qp = qs.Preset(
+            name=p.name,
+            size=p.image_size,
+            floors=p.carpark_floors,
+            pretrain_pairs=p.carpark_pairs,
+            pretrain_days=4 if p.carpark_pairs >= 100 else 2,
+            eval_pairs=p.carpark_eval_pairs,
+            overlay_set_n=p.overlay_set_n,
+        )
+        splits, _ = qs.make_data(root, qp, seed, False, qs._Log())
+        min_area = qs._recipe_min_area() * (p.image_size / 64) ** 2
+        configs.append(
+            _write_yaml(
+                root / "recipe_train.yaml", qs.data_fragment(splits["train"], min_area), "train"
+            )
+        )
+        held_frag = qs.data_fragment(splits["heldout"], min_area)
+        eval_sets["rendered"] = splits["heldout"]
+    else:
+        if not (coco_root / "annotations" / "instances_train2017.json").is_file():
+            raise BlindnessError(
+                f"{coco_root}: no annotations/instances_train2017.json (COCO128 for {name}); "
+                "pass --coco-root or leave the dataset out with --datasets"
+            )
+        frag = _coco_fragment(coco_root)
+        configs.append(_write_yaml(root / "recipe_data.yaml", frag, "COCO128 paths"))
+        held_frag = frag
+    held_frag = json.loads(json.dumps(held_frag))
+    init = held_frag["data"].setdefault("init_args", {})
+    if name == "carpark":  # every image of the held-out rendering
+        init["held_out"] = {
+            "class_path": "blindkit.data.source.HeldOutSplit",
+            "init_args": {"fraction": 1.0},
+        }
+    init.update(image_size=p.image_size, num_workers=0, persistent_workers=False)
+    held = _write_yaml(root / "recipe_heldout.yaml", held_frag, "the held-out images")
+    set_dir = root / "overlay_set"
+    if not (set_dir / "manifest.json").is_file():
+        dm = datamodule_from_recipes([base, str(held)])
+        if not isinstance(dm, BlindDataModule):
+            raise BlindnessError(f"{base}: the data is {type(dm).__name__}, not blind pairs")
+        log(f"{name}: writing a fixed overlay set of {p.overlay_set_n} held-out samples")
+        make_overlay_set(dm, set_dir, p.overlay_set_n, seed, overwrite=True)
+    if "pasted" in sets:
+        eval_sets["pasted"] = set_dir
+    return _Dataset(name, base, configs, eval_sets)
+
+
+def _fit(
+    ds: _Dataset,
+    label: str,
+    model_args: list[str],
+    extra_cfg: list[Path],
+    root: Path,
+    seed: int,
+    force: bool,
+    log: _Log,
+) -> tuple[Path, float]:
+    """Train once (or reuse ``root``'s finished run); returns the checkpoint and wall seconds."""
+    from blindkit.cli import main as blindkit_main
+
+    done = root / "done.json"
+    argv = ["fit", "--config", ds.base]
+    for c in [*ds.configs, *extra_cfg]:
+        argv += ["--config", str(c)]
+    argv += model_args
+    argv += ["--seed_everything", str(seed), "--trainer.default_root_dir", str(root)]
+    if done.is_file() and not force:
+        info = json.loads(done.read_text())
+        if info.get("argv") == argv and Path(info["ckpt"]).is_file():
+            log(f"{ds.name}: reusing {label} (seed {seed}) from {root}")
+            return Path(info["ckpt"]), float(info["wall_s"])
+    if root.exists():
+        shutil.rmtree(root)
+    log(f"{ds.name}: training {label} (seed {seed}): blindkit {' '.join(argv)}")
+    t0 = time.perf_counter()
+    code = blindkit_main(argv)
+    wall = time.perf_counter() - t0
+    ckpts = sorted(root.rglob("last.ckpt")) or sorted(root.rglob("*.ckpt"))
+    if code != 0 or not ckpts:
+        raise BlindnessError(
+            f"{ds.name}: training {label} failed (exit status {code}, {len(ckpts)} checkpoints "
+            f"under {root}); the lines above say why"
+        )
+    root.mkdir(parents=True, exist_ok=True)
+    done.write_text(json.dumps({"argv": argv, "ckpt": str(ckpts[-1]), "wall_s": wall}))
+    log(f"{ds.name}: {label} (seed {seed}) trained in {wall:.0f} s: {ckpts[-1]}")
+    return ckpts[-1], wall
+
+
+def _row(
+    metrics: dict[str, Any], ckpt: Path, base_metrics: dict[str, Any] | None, wall: float
+) -> dict[str, Any]:
+    """The figures of one (variant, evaluation set) from ``evaluate``'s metrics."""
+    from blindkit.checkpoint import load_checkpoint
+
+    (cls,) = list(metrics["classes"])[:1]
+    c = metrics["classes"][cls]
+    img = c["images"]
+
+    def psnr(key: str, region: str) -> float | None:
+        v = img.get(key, {}).get(region, {}).get("psnr")
+        return None if v is None else float(v)
+
+    leak = c["leakage"]["model"]
+    probe = leak["probe"]
+    book = metrics["codebook"]["model"]
+    row: dict[str, Any] = {
+        "psnr_inside": psnr("model", "inside"),
+        "psnr_outside": psnr("model", "outside"),
+        "psnr_whole": psnr("model", "whole"),
+        "telea_inside": psnr("telea", "inside"),
+        "navier_stokes_inside": psnr("navier_stokes", "inside"),
+        "identity_inside": psnr("identity", "inside"),
+        "nonblind_inside": psnr("vqvae_baseline", "inside"),
+        "nonblind_outside": psnr("vqvae_baseline", "outside"),
+        "perplexity_top": book["top"]["perplexity"],
+        "perplexity_bottom": book["bottom"]["perplexity"],
+        "usage_top": book["top"]["usage"],
+        "usage_bottom": book["bottom"]["usage"],
+        "shift_ratio": leak.get("latent_shift_ratio"),
+        "probe": probe["accuracy"],
+        "probe_ci": [probe["ci_low"], probe["ci_high"]],
+        "probe_n_test": probe["n_test"],
+        "n_images": c["n_images"],
+        "wall_s": round(wall, 1),
+    }
+    if "vqvae_baseline" in c["leakage"]:
+        bl = c["leakage"]["vqvae_baseline"]
+        row["nonblind_shift_ratio"] = bl.get("latent_shift_ratio")
+        row["nonblind_probe"] = bl["probe"]["accuracy"]
+        bb = metrics["codebook"]["vqvae_baseline"]
+        for lv in ("top", "bottom"):
+            row[f"nonblind_perplexity_{lv}"] = bb[lv]["perplexity"]
+            row[f"nonblind_usage_{lv}"] = bb[lv]["usage"]
+    state = load_checkpoint(ckpt).get("blindkit_collapse_monitor") or {}
+    row["loss_l_end_over_min"] = state.get("loss_l_end_over_min")
+    row["collapse_warning_step"] = state.get("warned_at")
+    return row
+
+
+def run_blindness(
+    out: Path,
+    p: BlindnessPreset,
+    variants: Sequence[str],
+    datasets: Sequence[str],
+    seeds: int = 1,
+    coco_root: Path = Path("../shared/data/coco128"),
+    force: bool = False,
+    threads: int | None = 1,
+) -> dict[str, Any]:
+    """Train and score the baseline and every variant on every dataset; write the results.
+
+    Args:
+        out: output folder (results, recipes, checkpoints, overlay sets).
+        p: the sizes (:data:`PRESETS`).
+        variants: names from :data:`VARIANTS`.
+        datasets: names from :data:`DATASETS`.
+        seeds: trainings per variant (seeds ``0 .. seeds-1``); data and sets use seed 0.
+        coco_root: the COCO128 folder (``annotations/``, ``train2017/``).
+        force: train again even where a finished run is in ``out``.
+        threads: torch CPU threads (``None`` keeps torch's default).
+
+    Returns:
+        The content of ``results.json``.
+
+    Raises:
+        BlindnessError: an unknown name, missing data or a failed training.
+    """
+    from blindkit.evaluation import evaluate
+    from blindkit.experiments.blindness_report import save_picture, write_results
+
+    for v in variants:
+        if v not in VARIANTS:
+            raise BlindnessError(f"unknown variant {v!r}; known: {', '.join(VARIANTS)}")
+    for d in datasets:
+        if d not in DATASETS:
+            raise BlindnessError(f"unknown dataset {d!r}; known: {', '.join(DATASETS)}")
+    if seeds < 1:
+        raise BlindnessError(f"--seeds must be >= 1, got {seeds}")
+    before = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)
+    log = _Log()
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, Any] = {
+        "preset": asdict(p),
+        "variants": {v: VARIANTS[v][0] for v in variants},
+        "seeds": seeds,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "rows": [],
+    }
+    try:
+        for name in datasets:
+            ds = _prepare(name, out, p, coco_root, 0, log)
+            runs: dict[str, list[tuple[Path, float]]] = {"nonblind": []}
+            for seed in range(seeds):
+                runs["nonblind"].append(
+                    _fit(
+                        ds,
+                        "nonblind",
+                        ["--model", "vqvae"],
+                        [],
+                        out / name / "train" / f"nonblind_s{seed}",
+                        seed,
+                        force,
+                        log,
+                    )
+                )
+            for v in variants:
+                cfg = _write_yaml(
+                    out / name / f"variant_{v}.yaml",
+                    {"model": {"init_args": VARIANTS[v][1]}} if VARIANTS[v][1] else {},
+                    f"variant {v}: {VARIANTS[v][0]}",
+                )
+                runs[v] = [
+                    _fit(ds, v, [], [cfg], out / name / "train" / f"{v}_s{s}", s, force, log)
+                    for s in range(seeds)
+                ]
+            for set_name, set_dir in ds.eval_sets.items():
+                for v in variants:
+                    for seed, (ckpt, wall) in enumerate(runs[v]):
+                        base_ckpt = runs["nonblind"][seed][0]
+                        where = out / name / "eval" / set_name / f"{v}_s{seed}"
+                        m = evaluate(
+                            ckpt,
+                            set_dir,
+                            baseline_ckpt=base_ckpt,
+                            out_dir=where,
+                            batch_size=p.eval_batch,
+                            progress=False,
+                        )
+                        row = _row(m, ckpt, None, wall)
+                        row.update(dataset=name, eval_set=set_name, variant=v, seed=seed)
+                        row["nonblind_wall_s"] = round(runs["nonblind"][seed][1], 1)
+                        results["rows"].append(row)
+                        log(
+                            f"{name}/{set_name} {v} s{seed}: PSNR in {row['psnr_inside']:.2f} "
+                            f"(Telea {row['telea_inside']:.2f}, non-blind "
+                            f"{row['nonblind_inside']:.2f}), out {row['psnr_outside']:.2f} "
+                            f"(non-blind {row['nonblind_outside']:.2f}), shift "
+                            f"{_f(row['shift_ratio'])}, probe {_f(row['probe'])}"
+                        )
+                save_picture(
+                    set_dir,
+                    {v: runs[v][0][0] for v in variants},
+                    runs["nonblind"][0][0],
+                    out / f"{name}_{set_name}.png",
+                )
+            write_results(out, results)
+    finally:
+        torch.set_num_threads(before)
+    write_results(out, results)
+    return results
+
+
+def _f(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3f}"
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit experiment blindness``."""
+    ap = argparse.ArgumentParser(
+        prog="blindkit experiment blindness",
+        description="Train the non-blind baseline and blind variants at an equal budget on the "
+        "car park and COCO128, score them on held-out data, write OUT/results.md and .json.",
+    )
+    ap.add_argument("--out", type=Path, default=Path("runs/blindness"), help="output folder")
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="run size")
+    ap.add_argument(
+        "--variants",
+        default="paper,code,code_image,shipped",
+        help=f"comma-separated, from: {', '.join(VARIANTS)}",
+    )
+    ap.add_argument(
+        "--datasets",
+        default=",".join(DATASETS),
+        help=f"comma-separated, from: {', '.join(DATASETS)}",
+    )
+    ap.add_argument("--seeds", type=int, default=1, help="trainings per variant (seeds 0..N-1)")
+    ap.add_argument(
+        "--coco-root", type=Path, default=Path("../shared/data/coco128"), help="COCO128 folder"
+    )
+    ap.add_argument("--force", action="store_true", help="train again where a run exists")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: default)")
+    args = ap.parse_args(list(argv))
+    try:
+        run_blindness(
+            args.out,
+            PRESETS[args.preset],
+            [v for v in args.variants.split(",") if v],
+            [d for d in args.datasets.split(",") if d],
+            args.seeds,
+            args.coco_root,
+            args.force,
+            args.threads or None,
+        )
+    except (ValueError, OSError, BlindnessError) as exc:
+        print(f"blindkit experiment blindness: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"results: {args.out / 'results.md'}")
+    return 0

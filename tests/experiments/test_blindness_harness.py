@@ -1,0 +1,103 @@
+"""The blindness ablation harness end to end at the ``tiny`` preset (generated car-park data)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from blindkit.checkpoint import load_checkpoint
+from blindkit.experiments.blindness import VARIANTS, main
+from blindkit.experiments.blindness_report import aggregate
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    out = tmp_path_factory.mktemp("blindness") / "b"
+    torch.manual_seed(0)
+    args = ["--preset", "tiny", "--out", str(out), "--datasets", "carpark"]
+    code = main([*args, "--variants", "paper,shipped", "--seeds", "2"])
+    return {"out": out, "code": code, "args": args}
+
+
+def test_trains_scores_and_writes_every_row(run) -> None:
+    out: Path = run["out"]  # type: ignore[assignment]
+    assert run["code"] == 0
+    doc = json.loads((out / "results.json").read_text())
+    rows = doc["rows"]
+    # 2 variants x 2 seeds x 2 evaluation sets (rendered pairs, pasted overlay set)
+    assert len(rows) == 8
+    assert {(r["eval_set"], r["variant"], r["seed"]) for r in rows} == {
+        (e, v, s) for e in ("rendered", "pasted") for v in ("paper", "shipped") for s in (0, 1)
+    }
+    for r in rows:
+        for key in ("psnr_inside", "psnr_outside", "telea_inside", "nonblind_outside"):
+            assert isinstance(r[key], float), (key, r)
+        assert 0.0 <= r["probe"] <= 1.0 and r["probe_n_test"] > 0
+        assert r["shift_ratio"] is not None and r["shift_ratio"] >= 0
+    agg = {(a["eval_set"], a["variant"]): a for a in doc["aggregate"]}
+    assert agg[("pasted", "paper")]["n_seeds"] == 2
+    md = (out / "results.md").read_text()
+    assert md.startswith("# Blindness ablation") and "| carpark | pasted | `shipped` |" in md
+    assert (out / "carpark_pasted.png").is_file() and (out / "carpark_rendered.png").is_file()
+
+
+def test_variants_change_the_objective_and_seeds_change_the_run(run) -> None:
+    out: Path = run["out"]  # type: ignore[assignment]
+    hp = {
+        name: load_checkpoint(
+            next((out / "carpark" / "train" / f"{name}_s0").rglob("last.ckpt"))
+        )["hyper_parameters"]
+        for name in ("paper", "shipped")
+    }
+    assert hp["paper"]["latent_loss"] == "l1" and hp["paper"]["overlay_area"] == "mask"
+    assert hp["shipped"]["latent_loss"] == "code" and hp["shipped"]["omega_warmup"] == 0.25
+    s0 = next((out / "carpark" / "train" / "paper_s0").rglob("last.ckpt"))
+    s1 = next((out / "carpark" / "train" / "paper_s1").rglob("last.ckpt"))
+    w0, w1 = (load_checkpoint(p)["state_dict"]["net.enc_b.net.0.weight"] for p in (s0, s1))
+    assert not torch.equal(w0, w1)
+
+
+def test_a_second_run_reuses_the_trainings(run, capsys) -> None:
+    out: Path = run["out"]  # type: ignore[assignment]
+    code = main([*run["args"], "--variants", "paper"])  # type: ignore[list-item]
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "reusing paper (seed 0)" in printed and "training paper" not in printed
+
+
+def test_aggregate_means_and_spreads_by_hand() -> None:
+    rows = [
+        {"dataset": "d", "eval_set": "e", "variant": "v", "psnr_inside": 10.0, "probe_ci": None},
+        {"dataset": "d", "eval_set": "e", "variant": "v", "psnr_inside": 12.0, "probe_ci": None},
+    ]
+    (a,) = aggregate(rows)
+    assert a["psnr_inside"] == 11.0 and a["psnr_inside_std"] == pytest.approx(2**0.5)
+    assert a["psnr_outside"] is None and a["n_seeds"] == 2
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--variants", "nope"], "unknown variant 'nope'"),
+        (["--datasets", "mars"], "unknown dataset 'mars'"),
+        (["--seeds", "0"], "--seeds must be >= 1"),
+        (["--datasets", "coco_person", "--coco-root", "/nonexistent"], "/nonexistent"),
+    ],
+)
+def test_bad_arguments_are_one_line(argv, message, tmp_path, capsys) -> None:
+    assert main(["--preset", "tiny", "--out", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_every_variant_names_only_blind_task_arguments() -> None:
+    import inspect
+
+    from blindkit.tasks import BlindTask
+
+    params = set(inspect.signature(BlindTask).parameters)
+    for name, (_, args) in VARIANTS.items():
+        assert set(args) <= params, name
