@@ -97,6 +97,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
             "omega_ramp": 0.0,
         },
     ),
+    "shipped_w03": (
+        "the shipped objective with omega 0.3 (less blindness asked for, less at stake)",
+        {"omega": 0.3},
+    ),
     "shipped": (
         "the recipe's model as shipped: code agreement, L_o per image pixel, omega 0 for the "
         "first 25 % of the steps, ramped to 1 over the next 25 %",
