@@ -9,7 +9,11 @@ import torch
 
 from blindkit.models.vqvae2 import VQVAE2
 
-__all__ = ["CheckpointError", "load_checkpoint", "load_vqvae"]
+__all__ = ["NET_CONFIG_KEY", "CheckpointError", "load_checkpoint", "load_vqvae", "net_config"]
+
+#: Top-level checkpoint key holding the :class:`VQVAE2` constructor arguments. Checkpoints
+#: written before it existed hold them as the ``net_config`` hyper-parameter instead.
+NET_CONFIG_KEY = "blindkit_net_config"
 
 
 class CheckpointError(ValueError):
@@ -36,6 +40,26 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return ckpt
 
 
+def net_config(ckpt: dict[str, Any], path: str | Path) -> dict[str, Any]:
+    """The :class:`VQVAE2` constructor arguments saved in a checkpoint.
+
+    ``ckpt`` is what :func:`load_checkpoint` read: its ``blindkit_net_config`` entry, or the
+    ``net_config`` hyper-parameter of checkpoints written before that entry existed.
+
+    Raises:
+        CheckpointError: neither is there.
+    """
+    config = ckpt.get(NET_CONFIG_KEY)
+    if config is None:
+        config = (ckpt.get("hyper_parameters") or {}).get("net_config")
+    if not isinstance(config, dict):
+        raise CheckpointError(
+            f"{path} has no network sizes ('{NET_CONFIG_KEY}'); was it written by a blindkit "
+            "VQ task?"
+        )
+    return config
+
+
 def load_vqvae(
     path: str | Path, map_location: str | torch.device = "cpu", prefix: str = "net."
 ) -> VQVAE2:
@@ -51,11 +75,7 @@ def load_vqvae(
             do not fit.
     """
     ckpt = load_checkpoint(path, map_location)
-    config = (ckpt.get("hyper_parameters") or {}).get("net_config")
-    if not isinstance(config, dict):
-        raise CheckpointError(
-            f"{path} has no 'net_config' hyperparameter; was it written by a blindkit VQ task?"
-        )
+    config = net_config(ckpt, path)
     net = VQVAE2(**config)
     state = {k[len(prefix) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
     try:

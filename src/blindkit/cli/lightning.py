@@ -10,6 +10,8 @@ import lightning.pytorch as pl
 import yaml
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
+from blindkit.checkpoint import CheckpointError
+from blindkit.cli.resume import ResumeCheckpoint, check_weights, read_resume_checkpoint
 from blindkit.recipe import RecipeError, load_recipe, merge, validate_recipe
 from blindkit.registry import REGISTRY
 
@@ -117,7 +119,13 @@ class BlindkitCLI(LightningCLI):
     named by registry short name or import path.
 
     Misspelt keys and unknown components are one-line errors naming the key.
+
+    ``--ckpt_path`` is checked against the recipe (:mod:`blindkit.cli.resume`): the recipe
+    builds the model, a checkpoint of another model class or of other sizes is refused in
+    one line, and the checkpoint's hyper-parameters never choose what is imported.
     """
+
+    _resume: ResumeCheckpoint | None = None
 
     def __init__(self, args: Sequence[str] | None = None, **kwargs: Any) -> None:
         argv = list(sys.argv[1:] if args is None else args)
@@ -133,3 +141,34 @@ class BlindkitCLI(LightningCLI):
             args=preprocess_args(argv),
             **kwargs,
         )
+
+    def _parse_ckpt_path(self) -> None:
+        """Check ``--ckpt_path`` instead of parsing its hyper-parameters into the model.
+
+        Raises:
+            CLIError: the checkpoint is unreadable or was written by another model class.
+        """
+        subcommand = self.config.get("subcommand")
+        if not subcommand:
+            return
+        config = self.config[subcommand]
+        ckpt_path = config.get("ckpt_path")
+        if not ckpt_path:
+            return
+        try:
+            self._resume = read_resume_checkpoint(str(ckpt_path), config.get("model"))
+        except CheckpointError as exc:
+            raise CLIError(str(exc)) from None
+
+    def after_instantiate_classes(self) -> None:
+        """Refuse a ``--ckpt_path`` whose weights do not fit the model the recipe built.
+
+        Raises:
+            CLIError: names the sizes or weights that differ.
+        """
+        super().after_instantiate_classes()
+        if self._resume is not None:
+            try:
+                check_weights(self._resume, self.model)
+            except CheckpointError as exc:
+                raise CLIError(str(exc)) from None

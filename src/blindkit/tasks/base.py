@@ -14,6 +14,7 @@ import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
 
+from blindkit.checkpoint import NET_CONFIG_KEY
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 
 __all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "save_image_grid"]
@@ -58,8 +59,10 @@ class VQTaskBase(pl.LightningModule):
         self.scheduler_factory = scheduler
         self.gradient_clip_norm = gradient_clip_norm
         self.grid_size = grid_size
+        # The network's sizes go into the checkpoint beside the hyper-parameters (see
+        # on_save_checkpoint), not among them: LightningCLI feeds a checkpoint's
+        # hyper-parameters back as constructor arguments on ``--ckpt_path``.
         self.save_hyperparameters(ignore=["net", "optimizer", "scheduler"])
-        self.hparams["net_config"] = self.net.config
 
     # ----------------------------------------------------------------- optimisation
     def configure_optimizers(self) -> Any:
@@ -80,6 +83,8 @@ class VQTaskBase(pl.LightningModule):
 
     # ----------------------------------------------------------------- resume
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # The network's constructor arguments, read back by blindkit.checkpoint.load_vqvae.
+        checkpoint[NET_CONFIG_KEY] = self.net.config
         # RNG states (plain tensors, safe under weights_only) so a resumed run draws the same
         # dead-code restarts and overlays as an uninterrupted one.
         rng: dict[str, Any] = {"torch": torch.get_rng_state()}
