@@ -132,6 +132,45 @@ def test_overlay_set_errors(coco_dir: Path, tmp_path: Path, capsys) -> None:
     assert "give --config RECIPE, or --annotations" in capsys.readouterr().err
 
 
+def test_overlay_set_never_replaces_a_set_silently(coco_dir: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "set"
+    args = [
+        "data",
+        "overlay-set",
+        "--annotations",
+        str(coco_dir / "annotations.json"),
+        "--images",
+        str(coco_dir / "images"),
+        "--classes",
+        "car",
+        "--out",
+        str(out),
+        "--size",
+        "32",
+        "--held-out-fraction",
+        "0.6",
+        "--min-area",
+        "0",
+        "--min-visibility",
+        "0",
+        "--no-progress",
+    ]
+    assert blindkit_main([*args, "--n", "3"]) == 0
+    manifest = (out / "manifest.json").read_bytes()
+    # Refused before any data is read (a missing annotations file would be the error otherwise).
+    missing = [
+        a if a != str(coco_dir / "annotations.json") else str(tmp_path / "no.json") for a in args
+    ]
+    capsys.readouterr()
+    assert blindkit_main([*missing, "--n", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "manifest.json already exists" in err[0], err
+    assert (out / "manifest.json").read_bytes() == manifest
+    assert blindkit_main([*args, "--n", "2", "--overwrite"]) == 0
+    assert len(OverlaySet(out)) == 2 and len(list((out / "clean").iterdir())) == 2
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+
+
 def test_preview_writes_grid(coco_dir: Path, tmp_path: Path, capsys) -> None:
     recipe = _recipe(tmp_path, coco_dir, fraction=0.0)
     out = tmp_path / "grid.png"

@@ -69,6 +69,57 @@ def test_written_once(tmp_path: Path) -> None:
     assert len(OverlaySet(tmp_path)) == 2
 
 
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_an_interrupted_overwrite_leaves_the_old_set_intact(tmp_path: Path) -> None:
+    root = write_overlay_set(tmp_path / "set", _samples(3), {"seed": 1})
+    before = _tree(root)
+
+    def interrupted():
+        yield from _samples(2)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_overlay_set(root, interrupted(), {}, overwrite=True)
+    assert _tree(root) == before and len(OverlaySet(root)) == 3
+    bad = _samples(2)
+    bad[1]["class_name"] = ""
+    with pytest.raises(OverlaySetError, match="sample 1"):
+        write_overlay_set(root, bad, {}, overwrite=True)
+    assert _tree(root) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["set"]  # no temporary folder left
+
+
+def test_an_overwrite_replaces_the_whole_set_and_keeps_other_files(tmp_path: Path) -> None:
+    root = write_overlay_set(tmp_path, _samples(4), {})
+    (tmp_path / "notes.txt").write_text("mine")
+    write_overlay_set(tmp_path, _samples(1), {}, overwrite=True)
+    assert len(OverlaySet(root)) == 1
+    assert sorted(p.name for p in (root / "clean").iterdir()) == ["000000.png"]  # no stale PNGs
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "clean",
+        "manifest.json",
+        "mask",
+        "notes.txt",
+        "overlay",
+    ]
+
+
+def test_set_folders_without_a_manifest_are_not_replaced(tmp_path: Path) -> None:
+    (tmp_path / "clean").mkdir()
+    (tmp_path / "clean" / "mine.png").write_bytes(b"x")
+    with pytest.raises(OverlaySetError, match=r"clean already exists but .* holds no overlay set"):
+        write_overlay_set(tmp_path, _samples(1), {})
+    assert (tmp_path / "clean" / "mine.png").read_bytes() == b"x"
+    file = tmp_path / "file"
+    file.write_text("f")
+    with pytest.raises(OverlaySetError, match="is a file, not a folder"):
+        write_overlay_set(file, _samples(1), {})
+
+
 def test_soft_mask_binarised(tmp_path: Path) -> None:
     s = _samples(1)[0]
     s["overlay_mask"] = torch.linspace(0, 1, 16).view(1, 1, 16).expand(1, 16, 16).clone()

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypedDict
@@ -46,12 +48,14 @@ __all__ = [
     "OverlaySet",
     "OverlaySetError",
     "OverlaySetItem",
+    "check_overlay_set_out",
     "write_overlay_set",
 ]
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
 _SAMPLE_KEYS = ("id", "class_name", "clean", "overlay", "mask")
+_SET_FOLDERS = ("clean", "overlay", "mask")
 
 
 class OverlaySetItem(TypedDict):
@@ -99,31 +103,100 @@ def write_overlay_set(
         meta: JSON-able description of how the set was made (sources, overlay parameters).
         seed: the seed that drew the set; defaults to ``meta["seed"]`` when present.
         overwrite: replace an existing set in ``out_dir``; otherwise an existing
-            ``manifest.json`` is an error (a fixed set is written once).
+            ``manifest.json`` is an error (a fixed set is written once). The new set is
+            written into a temporary sibling folder and moved into ``out_dir`` only when
+            complete, so an interrupted or failed run leaves the old set as it was; other
+            files in ``out_dir`` are kept.
 
     Returns:
         ``out_dir`` as a :class:`~pathlib.Path` (what :class:`OverlaySet` reads).
 
     Raises:
         OverlaySetError: a sample breaks the format, ``meta``/``record`` is not JSON-able, the
-            set is empty, or a set already exists and ``overwrite`` is false.
+            set is empty, or a set (or a ``clean``/``overlay``/``mask`` folder) already exists
+            and ``overwrite`` is false.
     """
     root = Path(out_dir)
     meta = dict(meta or {})
     if seed is None and isinstance(meta.get("seed"), int):
         seed = int(meta["seed"])
+    check_overlay_set_out(root, overwrite)
+    try:
+        json.dumps(meta)
+    except (TypeError, ValueError) as exc:
+        raise OverlaySetError(f"meta is not JSON-serialisable: {exc}") from exc
+    new = _sibling(root, "writing")
+    try:
+        _write_samples(new, samples, meta, seed)
+        root.mkdir(exist_ok=True)
+        _swap_in(new, root)
+    finally:
+        shutil.rmtree(new, ignore_errors=True)
+    return root
+
+
+def check_overlay_set_out(out_dir: str | os.PathLike[str], overwrite: bool = False) -> None:
+    """Check, before any work, that a set may be written to ``out_dir``.
+
+    Raises:
+        OverlaySetError: ``out_dir`` is a file, or holds a set (or a ``clean``, ``overlay`` or
+            ``mask`` folder) and ``overwrite`` is false.
+    """
+    root = Path(out_dir)
+    if root.exists() and not root.is_dir():
+        raise OverlaySetError(f"{root} is a file, not a folder")
     manifest_path = root / MANIFEST
     if manifest_path.exists() and not overwrite:
         raise OverlaySetError(
             f"{manifest_path} already exists: an evaluation set is written once; "
             "choose a new folder or pass overwrite=True"
         )
+    if not overwrite:
+        for name in _SET_FOLDERS:
+            if (root / name).exists():
+                raise OverlaySetError(
+                    f"{root / name} already exists but {root} holds no overlay set (no "
+                    f"{MANIFEST}); choose a new folder or pass overwrite=True"
+                )
+    for parent in (root, *root.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                raise OverlaySetError(f"cannot write {root}: {parent} is a file")
+            break
+
+
+def _sibling(root: Path, what: str) -> Path:
+    """A new hidden folder beside ``root`` (same file system, so renames are atomic)."""
+    parent = root.absolute().parent
     try:
-        json.dumps(meta)
-    except (TypeError, ValueError) as exc:
-        raise OverlaySetError(f"meta is not JSON-serialisable: {exc}") from exc
-    if manifest_path.exists():
-        manifest_path.unlink()  # a half-rewritten folder must not look complete
+        parent.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=f".{root.absolute().name}.{what}-", dir=parent))
+    except OSError as exc:
+        raise OverlaySetError(f"cannot write beside {root}: {exc}") from None
+
+
+def _swap_in(new: Path, root: Path) -> None:
+    """Move the complete set in ``new`` into ``root``, replacing the set there.
+
+    The old manifest goes first and the new one last, so a folder caught half-way never looks
+    like a complete set.
+    """
+    old = _sibling(root, "old")
+    try:
+        for name in (MANIFEST, *_SET_FOLDERS):
+            if (root / name).exists():
+                os.replace(root / name, old / name)
+        for name in (*_SET_FOLDERS, MANIFEST):
+            os.replace(new / name, root / name)
+    finally:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _write_samples(
+    root: Path, samples: Iterable[Mapping[str, Any]], meta: dict[str, Any], seed: int | None
+) -> None:
+    """Write the PNGs and ``manifest.json`` of a set into the empty folder ``root``."""
+    manifest_path = root / MANIFEST
     size: list[int] | None = None
     entries: list[dict[str, Any]] = []
     for n, s in enumerate(samples):
@@ -166,10 +239,7 @@ def write_overlay_set(
         "meta": meta,
         "samples": entries,
     }
-    tmp = manifest_path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(manifest, indent=1))
-    tmp.replace(manifest_path)
-    return root
+    manifest_path.write_text(json.dumps(manifest, indent=1))
 
 
 def _load_manifest(path: Path) -> dict[str, Any]:

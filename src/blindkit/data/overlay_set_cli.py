@@ -34,7 +34,7 @@ from blindkit.data.datamodule import BlindDataModule
 from blindkit.data.datasets import fit_size
 from blindkit.data.errors import DataError, EmptySplitError
 from blindkit.data.overlay import OverlayOutput
-from blindkit.data.overlay_set import write_overlay_set
+from blindkit.data.overlay_set import check_overlay_set_out, write_overlay_set
 from blindkit.data.source import HeldOutSplit
 from blindkit.recipe import RecipeError
 
@@ -147,9 +147,11 @@ def make_overlay_set(
 
     Raises:
         EmptySplitError: the held-out split has no backgrounds or no cut-outs.
+        OverlaySetError: ``out`` holds a set and ``overwrite`` is false (checked first).
     """
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
+    check_overlay_set_out(out, overwrite)
     classes, samples = _samples(dm, n, seed, progress)
     meta = {
         "classes": classes,
@@ -230,6 +232,7 @@ def main(argv: Sequence[str]) -> int:
     parser = _parser()
     args = parser.parse_args(list(argv))
     try:
+        check_overlay_set_out(args.out, args.overwrite)  # before reading any data
         dm = _datamodule(args, parser)
         root = make_overlay_set(
             dm, args.out, args.n, args.seed, args.overwrite, progress=not args.no_progress
