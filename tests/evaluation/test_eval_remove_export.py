@@ -94,6 +94,67 @@ def test_remove_errors_name_the_file(
         remove_objects(net, [files["odd"]], tmp_path / "in", progress=False)
 
 
+def test_remove_never_replaces_an_existing_output_silently(
+    tiny_ckpts: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    files = _images(tmp_path / "in")
+    out = tmp_path / "out"
+    out.mkdir()
+    mine = out / "odd.png"
+    mine.write_bytes(b"the user's own file")
+    args = ["remove", "--ckpt", str(tiny_ckpts["blind"]), str(tmp_path / "in"), "--out", str(out)]
+    assert blindkit_main([*args, "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{mine} already exists" in err[0] and "--overwrite" in err[0], err
+    assert mine.read_bytes() == b"the user's own file"
+    assert not (out / "square.png").exists()  # refused before any image was written
+    assert blindkit_main([*args, "--no-progress", "--overwrite"]) == 0
+    assert read_image(mine).shape == read_image(files["odd"]).shape
+    net = load_vqvae(tiny_ckpts["blind"])
+    with pytest.raises(RemovalError, match=r"square\.png already exists \(and 1 more\)"):
+        remove_objects(net, [files["square"], files["odd"]], out, progress=False)
+
+
+@pytest.mark.parametrize("where", ["file", "under-file"])
+def test_remove_out_under_a_file_is_one_line(
+    tiny_ckpts: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str], where: str
+) -> None:
+    _images(tmp_path / "in")
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    out = blocker if where == "file" else blocker / "sub"
+    args = ["remove", "--ckpt", str(tiny_ckpts["blind"]), str(tmp_path / "in"), "--out", str(out)]
+    assert blindkit_main([*args, "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--out {out}" in err[0] and "Traceback" not in err[0], err
+    assert blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize("how", ["same", "relative", "hardlink"])
+def test_export_refuses_to_replace_its_checkpoint(
+    tiny_ckpts: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    how: str,
+) -> None:
+    ckpt = tmp_path / "model.ckpt"
+    ckpt.write_bytes(tiny_ckpts["blind"].read_bytes())
+    before = ckpt.read_bytes()
+    out = str(ckpt)
+    if how == "relative":
+        monkeypatch.chdir(tmp_path)
+        out = "./sub/../model.ckpt"
+        (tmp_path / "sub").mkdir()
+    elif how == "hardlink":
+        (tmp_path / "link.onnx").hardlink_to(ckpt)
+        out = str(tmp_path / "link.onnx")
+    rc = blindkit_main(["export", "--ckpt", str(ckpt), "--format", "onnx", "--out", out])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "is the checkpoint itself" in err[0], err
+    assert ckpt.read_bytes() == before
+
+
 @pytest.mark.parametrize("part", ["encoder", "full"])
 def test_onnx_export_matches_eager(tiny_ckpts: dict[str, Path], tmp_path: Path, part: str) -> None:
     out = tmp_path / f"{part}.onnx"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 __all__ = ["build_parser", "main"]
 
@@ -31,9 +32,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
+    except OSError:
+        return False
+
+
+def _out_problem(out: Path, ckpt: Path) -> str | None:
+    """Why ``--out`` cannot be written, checked before any work (``None``: it can)."""
+    if _same_file(out, ckpt):
+        return f"--out {out} is the checkpoint itself; choose another file"
+    if out.is_dir():
+        return f"--out {out} is a folder; give a file name"
+    for parent in out.parents:
+        if parent.exists():
+            return None if parent.is_dir() else f"--out {out} is under the file {parent}"
+    return None
+
+
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit export``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
+    problem = _out_problem(Path(args.out), Path(args.ckpt))
+    if problem is not None:
+        print(f"blindkit export: error: {problem}", file=sys.stderr)
+        return 2
     from blindkit.checkpoint import CheckpointError, load_vqvae
     from blindkit.evaluation.export import ExportError, export_model
 

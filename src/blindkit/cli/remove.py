@@ -16,7 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Decode each image through the blind model with no mask (x -> D(E(x))) and write "
             "OUT/<stem>.png at the input's resolution. A directory argument means every image "
-            "in it."
+            "in it. Existing output files are refused unless --overwrite is given."
         ),
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or directories")
@@ -30,6 +30,11 @@ def build_parser() -> argparse.ArgumentParser:
             "the image's own resolution, edge-padded to a multiple of 8 and cropped back"
         ),
     )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace OUT/<stem>.png files that already exist (refused otherwise)",
+    )
     p.add_argument("--device", default="cpu", help="torch device (cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -39,11 +44,12 @@ def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit remove``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
     from blindkit.checkpoint import CheckpointError, load_vqvae
-    from blindkit.evaluation.removal import RemovalError, remove_objects
+    from blindkit.evaluation.removal import RemovalError, check_out_dir, remove_objects
 
     try:
         if args.size is not None and args.size < 8:
             raise RemovalError(f"--size must be at least 8, got {args.size}")
+        check_out_dir(args.out)
         net = load_vqvae(args.ckpt, map_location=args.device)
         written = remove_objects(
             net,
@@ -52,6 +58,7 @@ def main(argv: Sequence[str]) -> int:
             size=args.size,
             device=args.device,
             progress=not args.no_progress,
+            overwrite=args.overwrite,
         )
     except (CheckpointError, RemovalError) as exc:
         print(f"blindkit remove: error: {exc}", file=sys.stderr)

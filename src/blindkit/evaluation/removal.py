@@ -30,6 +30,7 @@ from blindkit.models.vqvae2 import VQVAE2
 __all__ = [
     "IMAGE_SUFFIXES",
     "RemovalError",
+    "check_out_dir",
     "collect_images",
     "decode_without_mask",
     "read_image",
@@ -138,7 +139,27 @@ def collect_images(inputs: Iterable[str | Path]) -> list[Path]:
     return out
 
 
-def _output_paths(images: Sequence[Path], out_dir: Path) -> list[Path]:
+def check_out_dir(out_dir: str | Path) -> None:
+    """Check that ``out_dir`` is, or can be made, a folder (before any work).
+
+    Raises:
+        RemovalError: ``out_dir`` or one of its parents is a file.
+    """
+    out_dir = Path(out_dir)
+    for parent in (out_dir, *out_dir.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                what = (
+                    "is a file, not a folder"
+                    if parent == out_dir
+                    else f"is under the file {parent}"
+                )
+                raise RemovalError(f"--out {out_dir} {what}")
+            return
+
+
+def _output_paths(images: Sequence[Path], out_dir: Path, overwrite: bool = False) -> list[Path]:
+    check_out_dir(out_dir)
     outs: dict[Path, Path] = {}
     resolved_inputs = {p.resolve() for p in images}
     for p in images:
@@ -153,6 +174,13 @@ def _output_paths(images: Sequence[Path], out_dir: Path) -> list[Path]:
                 f"writing {target} would overwrite the input {p}; choose another --out"
             )
         outs[target] = p
+    existing = [t for t in outs if t.exists()]
+    if existing and not overwrite:
+        more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
+        raise RemovalError(
+            f"{existing[0]} already exists{more}; pass --overwrite to replace it, or choose "
+            "another --out"
+        )
     return list(outs)
 
 
@@ -163,6 +191,7 @@ def remove_objects(
     size: int | None = None,
     device: str | torch.device = "cpu",
     progress: bool = True,
+    overwrite: bool = False,
 ) -> list[Path]:
     """Decode every input image through ``net`` without a mask; write ``out_dir/<stem>.png``.
 
@@ -173,12 +202,14 @@ def remove_objects(
         size: resolution policy, see the module doc.
         device: where to run the network.
         progress: show a progress bar on stderr.
+        overwrite: replace outputs that already exist (refused otherwise, before any work).
 
     Returns:
         The written files, in input order.
 
     Raises:
-        RemovalError: an unreadable input, clashing output names, or an unwritable output.
+        RemovalError: an unreadable input, clashing output names, an output that exists
+            (without ``overwrite``) or would replace an input, or an unwritable output.
     """
     from tqdm import tqdm
 
@@ -187,7 +218,7 @@ def remove_objects(
         if not cv2.haveImageReader(str(p)):
             raise RemovalError(f"cannot read {p}: not an image file OpenCV can decode")
     out_dir = Path(out_dir)
-    targets = _output_paths(images, out_dir)
+    targets = _output_paths(images, out_dir, overwrite)
     if net.in_channels != 3:
         raise RemovalError(
             f"remove works on RGB images; the model expects {net.in_channels} channels"
