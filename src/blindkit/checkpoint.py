@@ -1,7 +1,15 @@
-"""Load networks from blindkit checkpoints, safely (``torch.load(weights_only=True)``)."""
+"""Load networks from blindkit checkpoints, safely (``torch.load(weights_only=True)``).
+
+Every problem with a checkpoint is one :class:`CheckpointError` line naming the file and,
+where there is one, the key: a missing or unreadable file, a ``state_dict`` or
+``hyper_parameters`` that is not a mapping, network sizes of the wrong type or range, weights
+that do not fit the sizes, and NaN or infinite weights.
+"""
 
 from __future__ import annotations
 
+import inspect
+import math
 from pathlib import Path
 from typing import Any
 
@@ -9,22 +17,56 @@ import torch
 
 from blindkit.models.vqvae2 import VQVAE2
 
-__all__ = ["NET_CONFIG_KEY", "CheckpointError", "load_checkpoint", "load_vqvae", "net_config"]
+__all__ = [
+    "NET_CONFIG_KEY",
+    "CheckpointError",
+    "check_net_config",
+    "load_checkpoint",
+    "load_vqvae",
+    "net_config",
+]
 
 #: Top-level checkpoint key holding the :class:`VQVAE2` constructor arguments. Checkpoints
 #: written before it existed hold them as the ``net_config`` hyper-parameter instead.
 NET_CONFIG_KEY = "blindkit_net_config"
+
+_CODEBOOK_INITS = ("kmeans", "sample", "random")
+_LISTED = 3
+_TORCH_ADVICE = ("Please file an issue", "Check the documentation", "Re-running")
 
 
 class CheckpointError(ValueError):
     """A checkpoint is missing, unreadable, or not of the expected kind; names the file."""
 
 
+def _load_reason(exc: BaseException) -> str:
+    """The one useful line of a ``torch.load`` error.
+
+    With ``weights_only=True`` torch explains at length how to load the file unsafely; what
+    matters is the line saying what it refused (``Unsupported global: ...``).
+    """
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    if not lines:
+        return type(exc).__name__
+    if lines[0].startswith("Weights only load failed"):
+        for line in lines[1:]:
+            reason = (
+                line.partition("WeightsUnpickler error:")[2].strip()
+                if ("WeightsUnpickler error:" in line)
+                else line
+            )
+            if reason and not reason.startswith(_TORCH_ADVICE):
+                return f"refused by the safe loader: {reason}"
+        return "refused by the safe loader (weights_only=True)"
+    return f"{type(exc).__name__}: {lines[0]}"
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a Lightning checkpoint with ``weights_only=True``.
 
     Raises:
-        CheckpointError: the file is missing or cannot be read safely.
+        CheckpointError: the file is missing, cannot be read safely, or is not a mapping with
+            a ``state_dict`` mapping.
     """
     path = Path(path)
     if not path.is_file():
@@ -32,11 +74,19 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:
-        raise CheckpointError(
-            f"cannot read checkpoint {path}: {type(exc).__name__}: {exc}"
-        ) from exc
+        raise CheckpointError(f"cannot read checkpoint {path}: {_load_reason(exc)}") from None
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
         raise CheckpointError(f"{path} is not a Lightning checkpoint (no 'state_dict')")
+    if not isinstance(ckpt["state_dict"], dict):
+        raise CheckpointError(
+            f"{path}: 'state_dict' must be a mapping of tensors, got "
+            f"{type(ckpt['state_dict']).__name__}"
+        )
+    hparams = ckpt.get("hyper_parameters")
+    if hparams is not None and not isinstance(hparams, dict):
+        raise CheckpointError(
+            f"{path}: 'hyper_parameters' must be a mapping, got {type(hparams).__name__}"
+        )
     return ckpt
 
 
@@ -47,17 +97,114 @@ def net_config(ckpt: dict[str, Any], path: str | Path) -> dict[str, Any]:
     ``net_config`` hyper-parameter of checkpoints written before that entry existed.
 
     Raises:
-        CheckpointError: neither is there.
+        CheckpointError: neither is there, or it is not a mapping.
     """
+    key = NET_CONFIG_KEY
     config = ckpt.get(NET_CONFIG_KEY)
     if config is None:
+        key = "hyper_parameters.net_config"
         config = (ckpt.get("hyper_parameters") or {}).get("net_config")
-    if not isinstance(config, dict):
+    if config is None:
         raise CheckpointError(
             f"{path} has no network sizes ('{NET_CONFIG_KEY}'); was it written by a blindkit "
             "VQ task?"
         )
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{path}: '{key}' must be a mapping, got {type(config).__name__}")
     return config
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_net_config(config: dict[str, Any], path: str | Path, key: str = NET_CONFIG_KEY) -> None:
+    """Check saved :class:`VQVAE2` arguments: known names, types and ranges.
+
+    Args:
+        config: the saved constructor arguments.
+        path: the checkpoint, for the message.
+        key: where ``config`` was found, for the message.
+
+    Raises:
+        CheckpointError: names the first bad key, what it holds and what was expected.
+    """
+    known = [p for p in inspect.signature(VQVAE2.__init__).parameters if p != "self"]
+    for name, value in config.items():
+        where = f"{path}: {key}.{name}"
+        if name not in known:
+            raise CheckpointError(
+                f"{path}: unknown key {name!r} in {key} (VQVAE2 takes {', '.join(known)})"
+            )
+        if name in ("in_channels", "channels", "res_channels", "embed_dim"):
+            if not _is_int(value) or value < 1:
+                raise CheckpointError(f"{where} must be a positive int, got {value!r}")
+        elif name == "res_blocks":
+            if not _is_int(value) or value < 0:
+                raise CheckpointError(f"{where} must be an int >= 0, got {value!r}")
+        elif name == "num_codes":
+            pair = isinstance(value, list) and len(value) == 2
+            if not (_is_int(value) and value >= 1) and not (
+                pair and all(_is_int(c) and c >= 1 for c in value)
+            ):
+                raise CheckpointError(
+                    f"{where} must be a positive int or [top, bottom], got {value!r}"
+                )
+        elif name == "decay":
+            if not _is_real(value) or not 0.0 < value < 1.0:
+                raise CheckpointError(f"{where} must be a number in (0, 1), got {value!r}")
+        elif name in ("beta", "dead_code_threshold"):
+            if not _is_real(value) or value < 0:
+                raise CheckpointError(f"{where} must be a number >= 0, got {value!r}")
+        elif name == "codebook_init" and value not in _CODEBOOK_INITS:
+            raise CheckpointError(
+                f"{where} must be one of {', '.join(_CODEBOOK_INITS)}, got {value!r}"
+            )
+
+
+def _listed(items: list[str]) -> str:
+    more = len(items) - _LISTED
+    return ", ".join(items[:_LISTED]) + (f" and {more} more" if more > 0 else "")
+
+
+def _check_weights(state: dict[str, Any], config: dict[str, Any], path: Path) -> None:
+    """Names, shapes and values of the network's weights, before any memory is allocated."""
+    for name, value in state.items():
+        if not isinstance(value, torch.Tensor):
+            raise CheckpointError(
+                f"{path}: state_dict entry {name!r} is a {type(value).__name__}, not a tensor"
+            )
+    with torch.device("meta"):  # sizes only: no memory, whatever the saved sizes say
+        shapes = {k: tuple(v.shape) for k, v in VQVAE2(**config).state_dict().items()}
+    missing = [k for k in shapes if k not in state]
+    unexpected = [k for k in state if k not in shapes]
+    other = [
+        f"{k} (file {list(state[k].shape)}, sizes say {list(s)})"
+        for k, s in shapes.items()
+        if k in state and tuple(state[k].shape) != s
+    ]
+    parts = []
+    if other:
+        parts.append(f"{len(other)} of another shape: {_listed(other)}")
+    if missing:
+        parts.append(f"{len(missing)} missing: {_listed(missing)}")
+    if unexpected:
+        parts.append(f"{len(unexpected)} unexpected: {_listed(unexpected)}")
+    if parts:
+        raise CheckpointError(
+            f"{path}: the weights do not fit its network sizes ({'; '.join(parts)})"
+        )
+    for name, value in state.items():
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            kind = "NaN" if bool(torch.isnan(value).any()) else "infinite"
+            raise CheckpointError(
+                f"{path}: weight {name!r} holds {kind} values (the training diverged); use an "
+                "earlier checkpoint"
+            )
 
 
 def load_vqvae(
@@ -71,15 +218,24 @@ def load_vqvae(
         prefix: state-dict prefix of the network inside the task.
 
     Raises:
-        CheckpointError: the checkpoint has no ``net_config`` hyperparameter or its weights
-            do not fit.
+        CheckpointError: one line naming the file and the key: no or malformed network sizes,
+            weights that do not fit them, or NaN/infinite weights.
     """
+    path = Path(path)
     ckpt = load_checkpoint(path, map_location)
     config = net_config(ckpt, path)
-    net = VQVAE2(**config)
+    key = NET_CONFIG_KEY if NET_CONFIG_KEY in ckpt else "hyper_parameters.net_config"
+    check_net_config(config, path, key)
     state = {k[len(prefix) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
+    if not state:
+        raise CheckpointError(f"{path}: the state_dict holds no weight under {prefix!r}")
     try:
+        _check_weights(state, config, path)
+        net = VQVAE2(**config)
         net.load_state_dict(state)
-    except RuntimeError as exc:
-        raise CheckpointError(f"{path}: weights do not fit VQVAE2({config}): {exc}") from exc
+    except CheckpointError:
+        raise
+    except (RuntimeError, ValueError, TypeError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{path}: cannot rebuild VQVAE2 from {key}: {reason}") from None
     return net.eval()

@@ -96,13 +96,7 @@ def read_resume_checkpoint(
     if path in LIGHTNING_CKPT_NAMES or path.startswith("registry"):
         return None
     ckpt = load_checkpoint(path)
-    hparams = ckpt.get("hyper_parameters")
-    if hparams is None:
-        hparams = {}
-    if not isinstance(hparams, dict):
-        raise CheckpointError(
-            f"{path}: 'hyper_parameters' must be a mapping, got {type(hparams).__name__}"
-        )
+    hparams = ckpt.get("hyper_parameters") or {}  # a mapping: load_checkpoint checks
     saved = hparams.get("_class_path")
     if model is None or not getattr(model, "class_path", None):
         what = f" (it was written by {saved})" if isinstance(saved, str) else ""
@@ -136,8 +130,6 @@ def read_resume_checkpoint(
         else:
             note(message)
     state = ckpt["state_dict"]
-    if not isinstance(state, dict):
-        raise CheckpointError(f"{path}: 'state_dict' must be a mapping, got {type(state).__name__}")
     shapes = {str(k): tuple(v.shape) for k, v in state.items() if isinstance(v, torch.Tensor)}
     config = ckpt.get(NET_CONFIG_KEY, hparams.get("net_config"))
     return ResumeCheckpoint(str(path), shapes, config if isinstance(config, dict) else None)
