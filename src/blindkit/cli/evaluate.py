@@ -6,12 +6,14 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from blindkit.cli.options import OneLineParser, device, float_above, int_in_range, output_folder
+
 __all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit evaluate``."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="blindkit evaluate",
         description=(
             "Score a checkpoint against mask-given inpainting on a fixed overlay set (the "
@@ -25,10 +27,12 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--overlay-set", help="fixed overlay set folder (blindkit data overlay-set)")
     src.add_argument("--config", help="recipe whose data's validation split is evaluated instead")
     p.add_argument("--baseline-ckpt", help="non-blind VQ-VAE checkpoint scored on the same images")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--batch-size", type=int, default=16, help="images per forward pass (16)")
-    p.add_argument("--device", default="cpu", help="torch device (cpu)")
-    p.add_argument("--max-images", type=int, help="at most this many images per class")
+    p.add_argument("--out", required=True, type=output_folder, help="output folder")
+    p.add_argument(
+        "--batch-size", type=int_in_range(1), default=16, help="images per forward pass (16)"
+    )
+    p.add_argument("--device", type=device, default="cpu", help="torch device (cpu)")
+    p.add_argument("--max-images", type=int_in_range(1), help="at most this many images per class")
     p.add_argument(
         "--probe-features",
         choices=("mean-max", "flatten"),
@@ -36,8 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="latent features of the linear probe (mean-max)",
     )
     p.add_argument("--probe-seed", type=int, default=0, help="seed of the probe's split (0)")
-    p.add_argument("--inpaint-radius", type=float, default=3.0, help="OpenCV radius in px (3)")
-    p.add_argument("--grid-images", type=int, default=6, help="rows of each class grid (6)")
+    p.add_argument(
+        "--inpaint-radius", type=float_above(0), default=3.0, help="OpenCV radius in px (3)"
+    )
+    p.add_argument(
+        "--grid-images", type=int_in_range(0), default=6, help="rows of each class grid (6)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 

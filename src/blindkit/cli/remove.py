@@ -6,12 +6,17 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from blindkit.cli.options import OneLineParser, device, int_in_range
+
+#: Largest ``--size``: a 8192 px side already needs gigabytes of activations.
+MAX_SIZE = 8192
+
 __all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit remove``."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="blindkit remove",
         description=(
             "Decode each image through the blind model with no mask (x -> D(E(x))) and write "
@@ -24,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument(
         "--size",
-        type=int,
+        type=int_in_range(8, MAX_SIZE),
         help=(
             "process at this longer side (resized, multiples of 8) and resize back; default: "
             "the image's own resolution, edge-padded to a multiple of 8 and cropped back"
@@ -35,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="replace OUT/<stem>.png files that already exist (refused otherwise)",
     )
-    p.add_argument("--device", default="cpu", help="torch device (cpu)")
+    p.add_argument("--device", type=device, default="cpu", help="torch device (cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -47,8 +52,6 @@ def main(argv: Sequence[str]) -> int:
     from blindkit.evaluation.removal import RemovalError, check_out_dir, remove_objects
 
     try:
-        if args.size is not None and args.size < 8:
-            raise RemovalError(f"--size must be at least 8, got {args.size}")
         check_out_dir(args.out)
         net = load_vqvae(args.ckpt, map_location=args.device)
         written = remove_objects(

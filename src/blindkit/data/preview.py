@@ -7,7 +7,6 @@ recipe's sources have natural images).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,6 +15,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import default_collate
 
+from blindkit.cli.options import OneLineParser, int_in_range, output_file
 from blindkit.data.datamodule import BlindDataModule
 from blindkit.data.errors import DataError
 from blindkit.recipe import RecipeError
@@ -58,13 +58,13 @@ def preview_grid(dm: BlindDataModule, n: int = 8, seed: int = 0, train: bool = T
 
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit data preview``; returns the exit status."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="blindkit data preview",
         description="Write a grid of (x_c, x_c', M, natural) from a recipe's data pipeline.",
     )
     p.add_argument("--config", action="append", required=True, help="recipe(s), merged in order")
-    p.add_argument("--out", required=True, help="PNG file to write")
-    p.add_argument("--n", type=int, default=8, help="columns (8)")
+    p.add_argument("--out", required=True, type=output_file, help="PNG file to write")
+    p.add_argument("--n", type=int_in_range(1, 1024), default=8, help="columns (8)")
     p.add_argument("--seed", type=int, default=0, help="seed (0)")
     p.add_argument("--split", choices=["train", "val"], default="train")
     args = p.parse_args(list(argv))

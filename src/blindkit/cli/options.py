@@ -1,0 +1,131 @@
+"""Checked command-line options: one-line errors, before any work starts.
+
+:class:`OneLineParser` is an :class:`argparse.ArgumentParser` whose errors are a single
+``PROG: error: MESSAGE`` line (exit status 2, no usage block); the ``type=`` helpers reject
+out-of-range numbers, devices that are not there and output paths that cannot be written,
+so a bad option never costs a run.
+
+Example:
+    >>> p = OneLineParser(prog="demo")
+    >>> _ = p.add_argument("--batch-size", type=int_in_range(1), default=16)
+    >>> p.parse_args(["--batch-size", "4"]).batch_size
+    4
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import NoReturn
+
+__all__ = [
+    "OneLineParser",
+    "device",
+    "float_above",
+    "int_in_range",
+    "output_file",
+    "output_folder",
+]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line naming the option."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``PROG: error: MESSAGE`` on stderr and exit with status 2."""
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An ``argparse`` type: an integer in ``[low, high]`` (no upper bound when ``None``)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            bound = f"between {low} and {high}" if high is not None else f"at least {low}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
+
+
+def float_above(low: float) -> Callable[[str], float]:
+    """An ``argparse`` type: a finite number greater than ``low``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or value <= low:
+            raise argparse.ArgumentTypeError(f"must be a finite number above {low:g}, got {text}")
+        return value
+
+    return parse
+
+
+def device(text: str) -> str:
+    """An ``argparse`` type: a torch device that this machine has (``cpu``, ``cuda:1``...)."""
+    import torch
+
+    try:
+        dev = torch.device(text)
+    except (RuntimeError, ValueError):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a torch device (cpu, cuda, cuda:1)"
+        ) from None
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise argparse.ArgumentTypeError(f"{text}: no CUDA GPU is available here")
+        if dev.index is not None and dev.index >= count:
+            raise argparse.ArgumentTypeError(f"{text}: only {count} CUDA GPU(s) here")
+    elif dev.type == "mps" and not torch.backends.mps.is_available():
+        raise argparse.ArgumentTypeError(f"{text}: MPS is not available here")
+    elif dev.type not in ("cpu", "cuda", "mps"):
+        raise argparse.ArgumentTypeError(f"{text}: use cpu, cuda[:N] or mps")
+    return text
+
+
+def _writable_parent(path: Path) -> str | None:
+    """Why the folders above ``path`` cannot hold it (``None``: they can)."""
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                return f"{path} is under the file {parent}"
+            if not os.access(parent, os.W_OK | os.X_OK):
+                return f"{path}: the folder {parent} is not writable"
+            return None
+    return None
+
+
+def output_folder(text: str) -> str:
+    """An ``argparse`` type: a folder that exists or can be made (not a file, not under one)."""
+    path = Path(text)
+    if path.exists():
+        if not path.is_dir():
+            raise argparse.ArgumentTypeError(f"{path} is a file, not a folder")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise argparse.ArgumentTypeError(f"the folder {path} is not writable")
+        return text
+    problem = _writable_parent(path)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
+    return text
+
+
+def output_file(text: str) -> str:
+    """An ``argparse`` type: a file path that can be written (not a folder, not under a file)."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{path} is a folder; give a file name")
+    problem = _writable_parent(path)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
+    return text
