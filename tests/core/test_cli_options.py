@@ -13,6 +13,7 @@ from blindkit.cli import main
 EVALUATE = ["evaluate", "--ckpt", "none.ckpt", "--overlay-set", "none"]
 REMOVE = ["remove", "none.png", "--ckpt", "none.ckpt"]
 PREVIEW = ["data", "preview", "--config", "none.yaml"]
+EXPORT = ["export", "--ckpt", "none.ckpt", "--format", "onnx"]
 
 
 @pytest.mark.parametrize(
@@ -33,6 +34,8 @@ PREVIEW = ["data", "preview", "--config", "none.yaml"]
         ([*PREVIEW, "--out", "{o}.png", "--n", "0"], "--n", "between 1 and 1024, got 0"),
         ([*PREVIEW, "--out", "{file}/g.png"], "--out", "{file}/g.png is under the file {file}"),
         ([*PREVIEW, "--out", "{tmp}"], "--out", "{tmp} is a folder; give a file name"),
+        ([*EXPORT, "--out", "{o}.onnx", "--opset", "3"], "--opset", "between 9 and 20, got 3"),
+        ([*EXPORT, "--out", "{o}.onnx", "--example-size", "0"], "--example-size", "got 0"),
     ],
 )
 def test_bad_options_are_one_line_before_any_work(

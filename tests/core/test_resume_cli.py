@@ -133,6 +133,19 @@ def test_malformed_resume_checkpoints_are_one_line(tmp_path, half, capsys, edit,
     assert str(bad) in line and expected in line, line
 
 
+class _Payload:
+    def __reduce__(self):
+        return (sys.exit, ("the payload ran",))
+
+
+def test_a_checkpoint_with_a_pickle_payload_is_refused_before_lightning_reads_it(tmp_path, capsys):
+    bad = tmp_path / "payload.ckpt"
+    torch.save({"state_dict": {}, "hyper_parameters": {"x": _Payload()}}, bad)
+    assert main(["fit", *RUN, "--ckpt_path", str(bad)]) == 2
+    line = _one_error(capsys)
+    assert str(bad) in line and "refused by the safe loader" in line and "trusted" not in line
+
+
 def test_a_missing_checkpoint_is_one_line(tmp_path, capsys):
     missing = tmp_path / "nope.ckpt"
     assert main(["validate", "--config", "tiny_blind", "--ckpt_path", str(missing)]) == 2

@@ -7,6 +7,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from blindkit.cli.options import OneLineParser, int_in_range
+
+#: Opsets the network exports at: 8 and lower lack the nearest upsampling it uses, and the
+#: TorchScript-based exporter stops at 20.
+OPSETS = (9, 20)
+
 __all__ = ["build_parser", "main"]
 
 
@@ -14,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit export``."""
     from blindkit.evaluation.export import ONNX_OPSET
 
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="blindkit export",
         description=(
             "Export a checkpoint's network in eval mode (codebooks frozen): the encoder "
@@ -27,8 +33,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("onnx", "torchscript"), required=True)
     p.add_argument("--part", choices=("encoder", "full"), default="encoder", help="(encoder)")
     p.add_argument("--out", required=True, help="output file (.onnx or .pt)")
-    p.add_argument("--opset", type=int, default=ONNX_OPSET, help=f"ONNX opset ({ONNX_OPSET})")
-    p.add_argument("--example-size", type=int, default=64, help="side of the tracing input (64)")
+    p.add_argument(
+        "--opset",
+        type=int_in_range(*OPSETS),
+        default=ONNX_OPSET,
+        help=f"ONNX opset, {OPSETS[0]} to {OPSETS[1]} ({ONNX_OPSET})",
+    )
+    p.add_argument(
+        "--example-size",
+        type=int_in_range(8, 4096),
+        default=64,
+        help="side of the tracing input, a multiple of 8 (64)",
+    )
     return p
 
 
