@@ -11,6 +11,7 @@ them.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -73,8 +74,13 @@ def _listed(items: list[str]) -> str:
     return ", ".join(items[:_MAX_LISTED]) + (f" and {more} more" if more > 0 else "")
 
 
+def _short(value: Any, limit: int = 40) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def read_resume_checkpoint(
-    path: str, model: Namespace | None, note: Any = None
+    path: str, model: Namespace | None, note: Callable[[str], None] | None = None
 ) -> ResumeCheckpoint | None:
     """Check a ``--ckpt_path`` file against the recipe's model, before anything is built.
 
@@ -119,7 +125,7 @@ def read_resume_checkpoint(
         if key not in init_args:
             differ.append(f"{key} (checkpoint only)")
         elif init_args[key] != _plain(value):
-            differ.append(f"{key} (checkpoint {value!r}, recipe {init_args[key]!r})")
+            differ.append(f"{key} (checkpoint {_short(value)}, recipe {_short(init_args[key])})")
     if differ:
         message = (
             f"blindkit: note: {path}: the recipe's model arguments are used; they differ from "
