@@ -5,6 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+
+from blindkit.cli.options import OneLineParser, int_in_range
+
+#: Opsets the network exports at: 8 and lower lack the nearest upsampling it uses, and the
+#: TorchScript-based exporter stops at 20.
+OPSETS = (9, 20)
 
 __all__ = ["build_parser", "main"]
 
@@ -13,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit export``."""
     from blindkit.evaluation.export import ONNX_OPSET
 
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="blindkit export",
         description=(
             "Export a checkpoint's network in eval mode (codebooks frozen): the encoder "
@@ -26,14 +33,47 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("onnx", "torchscript"), required=True)
     p.add_argument("--part", choices=("encoder", "full"), default="encoder", help="(encoder)")
     p.add_argument("--out", required=True, help="output file (.onnx or .pt)")
-    p.add_argument("--opset", type=int, default=ONNX_OPSET, help=f"ONNX opset ({ONNX_OPSET})")
-    p.add_argument("--example-size", type=int, default=64, help="side of the tracing input (64)")
+    p.add_argument(
+        "--opset",
+        type=int_in_range(*OPSETS),
+        default=ONNX_OPSET,
+        help=f"ONNX opset, {OPSETS[0]} to {OPSETS[1]} ({ONNX_OPSET})",
+    )
+    p.add_argument(
+        "--example-size",
+        type=int_in_range(8, 4096),
+        default=64,
+        help="side of the tracing input, a multiple of 8 (64)",
+    )
     return p
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve() or (a.exists() and b.exists() and a.samefile(b))
+    except OSError:
+        return False
+
+
+def _out_problem(out: Path, ckpt: Path) -> str | None:
+    """Why ``--out`` cannot be written, checked before any work (``None``: it can)."""
+    if _same_file(out, ckpt):
+        return f"--out {out} is the checkpoint itself; choose another file"
+    if out.is_dir():
+        return f"--out {out} is a folder; give a file name"
+    for parent in out.parents:
+        if parent.exists():
+            return None if parent.is_dir() else f"--out {out} is under the file {parent}"
+    return None
 
 
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit export``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
+    problem = _out_problem(Path(args.out), Path(args.ckpt))
+    if problem is not None:
+        print(f"blindkit export: error: {problem}", file=sys.stderr)
+        return 2
     from blindkit.checkpoint import CheckpointError, load_vqvae
     from blindkit.evaluation.export import ExportError, export_model
 

@@ -6,17 +6,22 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from blindkit.cli.options import OneLineParser, device, int_in_range
+
+#: Largest ``--size``: a 8192 px side already needs gigabytes of activations.
+MAX_SIZE = 8192
+
 __all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit remove``."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="blindkit remove",
         description=(
             "Decode each image through the blind model with no mask (x -> D(E(x))) and write "
             "OUT/<stem>.png at the input's resolution. A directory argument means every image "
-            "in it."
+            "in it. Existing output files are refused unless --overwrite is given."
         ),
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or directories")
@@ -24,13 +29,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument(
         "--size",
-        type=int,
+        type=int_in_range(8, MAX_SIZE),
         help=(
             "process at this longer side (resized, multiples of 8) and resize back; default: "
             "the image's own resolution, edge-padded to a multiple of 8 and cropped back"
         ),
     )
-    p.add_argument("--device", default="cpu", help="torch device (cpu)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace OUT/<stem>.png files that already exist (refused otherwise)",
+    )
+    p.add_argument("--device", type=device, default="cpu", help="torch device (cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -39,11 +49,10 @@ def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit remove``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
     from blindkit.checkpoint import CheckpointError, load_vqvae
-    from blindkit.evaluation.removal import RemovalError, remove_objects
+    from blindkit.evaluation.removal import RemovalError, check_out_dir, remove_objects
 
     try:
-        if args.size is not None and args.size < 8:
-            raise RemovalError(f"--size must be at least 8, got {args.size}")
+        check_out_dir(args.out)
         net = load_vqvae(args.ckpt, map_location=args.device)
         written = remove_objects(
             net,
@@ -52,6 +61,7 @@ def main(argv: Sequence[str]) -> int:
             size=args.size,
             device=args.device,
             progress=not args.no_progress,
+            overwrite=args.overwrite,
         )
     except (CheckpointError, RemovalError) as exc:
         print(f"blindkit remove: error: {exc}", file=sys.stderr)
