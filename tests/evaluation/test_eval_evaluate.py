@@ -95,7 +95,7 @@ def test_baseline_rows_behave(evaluated: tuple[dict[str, Any], Path]) -> None:
         )
         for key in ("model", "vqvae_baseline"):
             probe = c["leakage"][key]["probe"]
-            assert probe["n_test"] == 4 and probe["n_train"] == 8  # 6 pairs: 2 held out
+            assert probe["n_test"] == 6 and probe["n_train"] == 6  # 6 pairs: 3 held out
 
 
 def test_report_and_grids(evaluated: tuple[dict[str, Any], Path]) -> None:

@@ -47,9 +47,9 @@ def test_trains_scores_and_writes_every_row(run) -> None:
 def test_variants_change_the_objective_and_seeds_change_the_run(run) -> None:
     out: Path = run["out"]  # type: ignore[assignment]
     hp = {
-        name: load_checkpoint(
-            next((out / "carpark" / "train" / f"{name}_s0").rglob("last.ckpt"))
-        )["hyper_parameters"]
+        name: load_checkpoint(next((out / "carpark" / "train" / f"{name}_s0").rglob("last.ckpt")))[
+            "hyper_parameters"
+        ]
         for name in ("paper", "shipped")
     }
     assert hp["paper"]["latent_loss"] == "l1" and hp["paper"]["overlay_area"] == "mask"
@@ -61,7 +61,6 @@ def test_variants_change_the_objective_and_seeds_change_the_run(run) -> None:
 
 
 def test_a_second_run_reuses_the_trainings(run, capsys) -> None:
-    out: Path = run["out"]  # type: ignore[assignment]
     code = main([*run["args"], "--variants", "paper"])  # type: ignore[list-item]
     assert code == 0
     printed = capsys.readouterr().out
