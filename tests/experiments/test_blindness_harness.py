@@ -65,6 +65,13 @@ def test_a_second_run_reuses_the_trainings(run, capsys) -> None:
     assert code == 0
     printed = capsys.readouterr().out
     assert "reusing paper (seed 0)" in printed and "training paper" not in printed
+    # --no-train scores what exists and skips the rest, saying so
+    out: Path = run["out"]  # type: ignore[assignment]
+    code = main([*run["args"], "--variants", "paper,code", "--no-train"])  # type: ignore[list-item]
+    assert code == 0
+    assert "no finished run of code (seed 0)" in capsys.readouterr().out
+    rows = json.loads((out / "results.json").read_text())["rows"]
+    assert {r["variant"] for r in rows} == {"paper"}
 
 
 def test_aggregate_means_and_spreads_by_hand() -> None:

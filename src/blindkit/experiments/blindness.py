@@ -301,8 +301,12 @@ def _fit(
     seed: int,
     force: bool,
     log: _Log,
-) -> tuple[Path, float]:
-    """Train once (or reuse ``root``'s finished run); returns the checkpoint and wall seconds."""
+    train: bool = True,
+) -> tuple[Path, float] | None:
+    """Train once (or reuse ``root``'s finished run); returns the checkpoint and wall seconds.
+
+    With ``train=False`` a run that is not already finished is skipped (``None``).
+    """
     from blindkit.cli import main as blindkit_main
 
     done = root / "done.json"
@@ -316,6 +320,9 @@ def _fit(
         if info.get("argv") == argv and Path(info["ckpt"]).is_file():
             log(f"{ds.name}: reusing {label} (seed {seed}) from {root}")
             return Path(info["ckpt"]), float(info["wall_s"])
+    if not train:
+        log(f"{ds.name}: no finished run of {label} (seed {seed}) in {root}: skipped (--no-train)")
+        return None
     if root.exists():
         shutil.rmtree(root)
     log(f"{ds.name}: training {label} (seed {seed}): blindkit {' '.join(argv)}")
@@ -394,6 +401,7 @@ def run_blindness(
     coco_root: Path = Path("../shared/data/coco128"),
     force: bool = False,
     threads: int | None = 1,
+    train: bool = True,
 ) -> dict[str, Any]:
     """Train and score the baseline and every variant on every dataset; write the results.
 
@@ -406,6 +414,8 @@ def run_blindness(
         coco_root: the COCO128 folder (``annotations/``, ``train2017/``).
         force: train again even where a finished run is in ``out``.
         threads: torch CPU threads (``None`` keeps torch's default).
+        train: train what is missing; ``False`` scores only the runs already finished in
+            ``out`` (the others are skipped and logged).
 
     Returns:
         The content of ``results.json``.
@@ -439,7 +449,7 @@ def run_blindness(
     try:
         for name in datasets:
             ds = _prepare(name, out, p, coco_root, 0, log)
-            runs: dict[str, list[tuple[Path, float]]] = {"nonblind": []}
+            runs: dict[str, list[tuple[Path, float] | None]] = {"nonblind": []}
             for seed in range(seeds):
                 runs["nonblind"].append(
                     _fit(
@@ -451,6 +461,7 @@ def run_blindness(
                         seed,
                         force,
                         log,
+                        train,
                     )
                 )
             for v in variants:
@@ -460,13 +471,16 @@ def run_blindness(
                     f"variant {v}: {VARIANTS[v][0]}",
                 )
                 runs[v] = [
-                    _fit(ds, v, [], [cfg], out / name / "train" / f"{v}_s{s}", s, force, log)
+                    _fit(ds, v, [], [cfg], out / name / "train" / f"{v}_s{s}", s, force, log, train)
                     for s in range(seeds)
                 ]
             for set_name, set_dir in ds.eval_sets.items():
                 for v in variants:
-                    for seed, (ckpt, wall) in enumerate(runs[v]):
-                        base_ckpt = runs["nonblind"][seed][0]
+                    for seed, run in enumerate(runs[v]):
+                        base = runs["nonblind"][seed]
+                        if run is None or base is None:
+                            continue
+                        (ckpt, wall), base_ckpt = run, base[0]
                         where = out / name / "eval" / set_name / f"{v}_s{seed}"
                         m = evaluate(
                             ckpt,
@@ -478,7 +492,7 @@ def run_blindness(
                         )
                         row = _row(m, ckpt, None, wall)
                         row.update(dataset=name, eval_set=set_name, variant=v, seed=seed)
-                        row["nonblind_wall_s"] = round(runs["nonblind"][seed][1], 1)
+                        row["nonblind_wall_s"] = round(base[1], 1)
                         results["rows"].append(row)
                         log(
                             f"{name}/{set_name} {v} s{seed}: PSNR in {row['psnr_inside']:.2f} "
@@ -487,12 +501,10 @@ def run_blindness(
                             f"(non-blind {row['nonblind_outside']:.2f}), shift "
                             f"{_f(row['shift_ratio'])}, probe {_f(row['probe'])}"
                         )
-                save_picture(
-                    set_dir,
-                    {v: runs[v][0][0] for v in variants},
-                    runs["nonblind"][0][0],
-                    out / f"{name}_{set_name}.png",
-                )
+                firsts = {v: r[0] for v in variants if (r := runs[v][0]) is not None}
+                base0 = runs["nonblind"][0]
+                if firsts and base0 is not None:
+                    save_picture(set_dir, firsts, base0[0], out / f"{name}_{set_name}.png")
             write_results(out, results)
     finally:
         torch.set_num_threads(before)
@@ -528,6 +540,11 @@ def main(argv: Sequence[str]) -> int:
         "--coco-root", type=Path, default=Path("../shared/data/coco128"), help="COCO128 folder"
     )
     ap.add_argument("--force", action="store_true", help="train again where a run exists")
+    ap.add_argument(
+        "--no-train",
+        action="store_true",
+        help="score only the trainings already finished in --out (skip the others)",
+    )
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: default)")
     args = ap.parse_args(list(argv))
     try:
@@ -540,6 +557,7 @@ def main(argv: Sequence[str]) -> int:
             args.coco_root,
             args.force,
             args.threads or None,
+            not args.no_train,
         )
     except (ValueError, OSError, BlindnessError) as exc:
         print(f"blindkit experiment blindness: error: {exc}", file=sys.stderr)
