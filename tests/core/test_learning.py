@@ -59,5 +59,5 @@ def test_blind_task_removes_the_class_by_a_margin(tiny_net_kwargs):
     assert b_out < 0.5 * identity and p_out < 0.5 * identity, (b_out, p_out)
     # ...and the blind model is not blind by seeing nothing: outside M it stays within a
     # margin of the non-blind model (a collapsed encoder decodes every image to one blur).
-    # (seeded: blind 0.025, non-blind 0.020; the paper's exact form, which collapses: 0.034)
-    assert b_out < 1.4 * p_out, (b_out, p_out)
+    # (seeded: blind 0.020, non-blind 0.020; the paper's exact form, which collapses: 0.034)
+    assert b_out < 1.25 * p_out, (b_out, p_out)

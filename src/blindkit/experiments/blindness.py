@@ -97,15 +97,30 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
             "omega_ramp": 0.0,
         },
     ),
-    "shipped_w03": (
-        "the shipped objective with omega 0.3 (less blindness asked for, less at stake)",
-        {"omega": 0.3},
+    "warmup_w1": (
+        "code agreement, L_o per image pixel, omega 0 for the first 25 % of the steps, "
+        "ramped to 1 over the next 25 %",
+        {
+            "latent_loss": "code",
+            "overlay_area": "image",
+            "balance": "none",
+            "omega": 1.0,
+            "omega_warmup": 0.25,
+            "omega_ramp": 0.25,
+        },
     ),
-    "shipped": (
-        "the recipe's model as shipped: code agreement, L_o per image pixel, omega 0 for the "
-        "first 25 % of the steps, ramped to 1 over the next 25 %",
-        {},
+    "warmup_w03": (
+        "the same with omega 0.3 (the shipped default)",
+        {
+            "latent_loss": "code",
+            "overlay_area": "image",
+            "balance": "none",
+            "omega": 0.3,
+            "omega_warmup": 0.25,
+            "omega_ramp": 0.25,
+        },
     ),
+    "shipped": ("the recipe's model as shipped", {}),
 }
 
 #: Datasets: name -> (base recipe, held-out evaluation sets).
@@ -527,7 +542,7 @@ def main(argv: Sequence[str]) -> int:
     ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="run size")
     ap.add_argument(
         "--variants",
-        default="paper,code,code_image,shipped",
+        default="paper,code,code_image,warmup_w1,warmup_w03",
         help=f"comma-separated, from: {', '.join(VARIANTS)}",
     )
     ap.add_argument(
