@@ -50,7 +50,8 @@ def test_omega_schedule_warmup_then_linear_ramp(tiny_net_kwargs):
     task = BlindTask(VQVAE2(**tiny_net_kwargs), omega=0.5, omega_warmup=0.1, omega_ramp=0.04)
     assert [task.omega_at(s, 100) for s in (0, 9)] == [0.0, 0.0]
     assert [task.omega_at(s, 100) for s in (10, 11, 13, 99)] == [0.125, 0.25, 0.5, 0.5]
-    assert BlindTask(VQVAE2(**tiny_net_kwargs), omega=0.7).omega_at(0) == 0.7
+    flat = BlindTask(VQVAE2(**tiny_net_kwargs), omega=0.7, omega_warmup=0.0, omega_ramp=0.0)
+    assert flat.omega_at(0) == 0.7
     with pytest.raises(RuntimeError, match="run's length"):
         task.omega_at(0)
 
