@@ -26,13 +26,8 @@ def main() -> None:
     pl.seed_everything(0, workers=True)
     devices = 2 if mode == "ddp" else 1
     net = VQVAE2(
-        channels=16,
-        res_blocks=1,
-        res_channels=8,
-        embed_dim=8,
-        num_codes=16,
-        codebook_init=init,
-        dead_code_threshold=1.0 if init == "kmeans" else 0.0,
+        channels=16, res_blocks=1, res_channels=8, embed_dim=8, num_codes=16,
+        codebook_init=init, dead_code_threshold=1.0 if init == "kmeans" else 0.0,
     )
     # SGD for the comparison: Adam's first steps are ~lr * sign(g), so float noise on
     # near-zero gradients would flip whole steps and hide real differences.
@@ -43,15 +38,9 @@ def main() -> None:
         size=32, train_length=64, val_length=8, batch_size=GLOBAL_BATCH // devices, shuffle=False
     )
     trainer = pl.Trainer(
-        max_steps=5,
-        accelerator="cpu",
-        devices=devices,
-        strategy="ddp" if mode == "ddp" else "auto",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        limit_val_batches=0,
+        max_steps=5, accelerator="cpu", devices=devices,
+        strategy="ddp" if mode == "ddp" else "auto", logger=False, enable_checkpointing=False,
+        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0,
     )
     trainer.fit(task, dm)
     out.mkdir(parents=True, exist_ok=True)

@@ -33,18 +33,11 @@ def _bad_recipe(tmp_path, old, new):
 @pytest.mark.parametrize(
     ("old", "new", "expected"),
     [
-        (
-            "num_codes: 32",
-            "num_codez: 32",
-            "unknown key 'model.init_args.net.init_args.num_codez'"
-            " for blindkit.models.vqvae2.VQVAE2 (did you mean 'num_codes'?)",
-        ),
+        ("num_codes: 32", "num_codez: 32", "unknown key 'model.init_args.net.init_args.num_codez'"
+         " for blindkit.models.vqvae2.VQVAE2 (did you mean 'num_codes'?)"),
         ("max_steps: 4", "max_stepz: 4", "unknown key 'trainer.max_stepz'"),
-        (
-            "class_path: synthetic-shapes",
-            "class_path: synthetic-shape",
-            "data.class_path: cannot import 'synthetic-shape'; did you mean synthetic-shapes",
-        ),
+        ("class_path: synthetic-shapes", "class_path: synthetic-shape",
+         "data.class_path: cannot import 'synthetic-shape'; did you mean synthetic-shapes"),
         ("blindkit_recipe: 1", "blindkit_recipe: 7", "blindkit_recipe: 7 is not supported"),
     ],
 )
@@ -75,7 +68,6 @@ def test_plugins_list_prints_kind_and_origin(capsys):
 
 
 def test_help_and_console_script():
-    out = subprocess.run(
-        [sys.executable, "-m", "blindkit", "--help"], capture_output=True, text=True, check=True
-    ).stdout
+    out = subprocess.run([sys.executable, "-m", "blindkit", "--help"], capture_output=True,
+                         text=True, check=True).stdout
     assert "fit" in out and "plugins" in out

@@ -15,13 +15,8 @@ WORKER = Path(__file__).with_name("ddp_worker.py")
 def _run(out: Path, *args: str) -> dict[int, dict[str, torch.Tensor]]:
     env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
     env.pop("LOCAL_RANK", None)
-    proc = subprocess.run(
-        [sys.executable, str(WORKER), str(out), *args],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc = subprocess.run([sys.executable, str(WORKER), str(out), *args], env=env,
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return {int(p.stem[4:]): torch.load(p, weights_only=True) for p in out.glob("rank*.pt")}
 

@@ -21,15 +21,9 @@ def test_trains_without_nans(precision, task_cls, tiny_net_kwargs):
     pl.seed_everything(0)
     rec = _Losses()
     trainer = pl.Trainer(
-        max_steps=12,
-        accelerator="cpu",
-        precision=precision,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        limit_val_batches=1,
-        callbacks=[rec],
+        max_steps=12, accelerator="cpu", precision=precision, logger=False,
+        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+        limit_val_batches=1, callbacks=[rec],
     )
     task = task_cls(VQVAE2(**tiny_net_kwargs), grid_size=0)
     trainer.fit(task, SyntheticShapesDataModule(size=32, train_length=96, batch_size=8))
@@ -47,13 +41,8 @@ class _NaNData(SyntheticShapesDataModule):
 
 def test_non_finite_loss_stops_the_run_naming_step_and_term(tiny_net_kwargs):
     trainer = pl.Trainer(
-        max_steps=6,
-        accelerator="cpu",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        limit_val_batches=0,
+        max_steps=6, accelerator="cpu", logger=False, enable_checkpointing=False,
+        enable_progress_bar=False, enable_model_summary=False, limit_val_batches=0,
     )
     task = BlindTask(VQVAE2(**tiny_net_kwargs), grid_size=0)
     with pytest.raises(NonFiniteLossError, match=r"at step 3 .*term 'loss_vq'"):

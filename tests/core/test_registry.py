@@ -54,15 +54,11 @@ def _write_plugin(tmp_path, name, body):
 
 
 def test_entry_point_and_path_plugins_and_failures(tmp_path, monkeypatch, clean_registry):
-    good = _write_plugin(
-        tmp_path,
-        "bk_good_plugin",
-        """
+    good = _write_plugin(tmp_path, "bk_good_plugin", """
         from blindkit.registry import register
         @register("class_set", "ep-cars")
         class EpCars: ...
-    """,
-    )
+    """)
     _write_plugin(tmp_path, "bk_bad_plugin", "raise RuntimeError('boom at import')\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     eps = [
@@ -70,15 +66,11 @@ def test_entry_point_and_path_plugins_and_failures(tmp_path, monkeypatch, clean_
         EntryPoint("bad", "bk_bad_plugin", "blindkit.plugins"),
     ]
     monkeypatch.setattr(reg, "_iter_entry_points", lambda group: eps)
-    local = _write_plugin(
-        tmp_path,
-        "bk_local_plugin",
-        """
+    local = _write_plugin(tmp_path, "bk_local_plugin", """
         from blindkit.registry import register
         @register("downstream_task", "local-task")
         class LocalTask: ...
-    """,
-    )
+    """)
     with pytest.warns(UserWarning, match=r"bad from plugin:bad .*RuntimeError: boom at import"):
         results = load_plugins([local], use_env=False)
     by_name = {r.name: r for r in results}
