@@ -166,9 +166,44 @@ def check_net_config(config: dict[str, Any], path: str | Path, key: str = NET_CO
             )
 
 
-def _listed(items: list[str]) -> str:
-    more = len(items) - _LISTED
-    return ", ".join(items[:_LISTED]) + (f" and {more} more" if more > 0 else "")
+def listed(items: list[str], most: int = _LISTED) -> str:
+    """``"a, b, c and 4 more"``: at most ``most`` items of a list for a one-line message."""
+    more = len(items) - most
+    return ", ".join(items[:most]) + (f" and {more} more" if more > 0 else "")
+
+
+def weight_mismatch(
+    expected: dict[str, tuple[int, ...]],
+    found: dict[str, tuple[int, ...]],
+    names: bool = True,
+    labels: tuple[str, str] = ("file", "sizes say"),
+) -> list[str]:
+    """What keeps weights of shapes ``found`` from loading into a module of shapes ``expected``.
+
+    Args:
+        expected: parameter and buffer shapes of the module, by state-dict key.
+        found: the shapes in the checkpoint.
+        names: also report missing and unexpected keys (not only shape differences).
+        labels: how the message names ``found`` and ``expected``.
+
+    Returns:
+        Message parts (``"2 of another shape: ..."``, ``"1 missing: ..."``, ...); empty if
+        the weights fit.
+    """
+    other = [
+        f"{k} ({labels[0]} {list(found[k])}, {labels[1]} {list(s)})"
+        for k, s in expected.items()
+        if k in found and tuple(found[k]) != s
+    ]
+    parts = [f"{len(other)} of another shape: {listed(other)}"] if other else []
+    if names:
+        missing = [k for k in expected if k not in found]
+        unexpected = [k for k in found if k not in expected]
+        if missing:
+            parts.append(f"{len(missing)} missing: {listed(missing)}")
+        if unexpected:
+            parts.append(f"{len(unexpected)} unexpected: {listed(unexpected)}")
+    return parts
 
 
 def _check_weights(state: dict[str, Any], config: dict[str, Any], path: Path) -> None:
@@ -180,20 +215,7 @@ def _check_weights(state: dict[str, Any], config: dict[str, Any], path: Path) ->
             )
     with torch.device("meta"):  # sizes only: no memory, whatever the saved sizes say
         shapes = {k: tuple(v.shape) for k, v in VQVAE2(**config).state_dict().items()}
-    missing = [k for k in shapes if k not in state]
-    unexpected = [k for k in state if k not in shapes]
-    other = [
-        f"{k} (file {list(state[k].shape)}, sizes say {list(s)})"
-        for k, s in shapes.items()
-        if k in state and tuple(state[k].shape) != s
-    ]
-    parts = []
-    if other:
-        parts.append(f"{len(other)} of another shape: {_listed(other)}")
-    if missing:
-        parts.append(f"{len(missing)} missing: {_listed(missing)}")
-    if unexpected:
-        parts.append(f"{len(unexpected)} unexpected: {_listed(unexpected)}")
+    parts = weight_mismatch(shapes, {k: tuple(v.shape) for k, v in state.items()})
     if parts:
         raise CheckpointError(
             f"{path}: the weights do not fit its network sizes ({'; '.join(parts)})"

@@ -20,7 +20,13 @@ from jsonargparse import Namespace
 from lightning.pytorch import LightningModule
 from torch.nn.parameter import is_lazy
 
-from blindkit.checkpoint import NET_CONFIG_KEY, CheckpointError, load_checkpoint
+from blindkit.checkpoint import (
+    NET_CONFIG_KEY,
+    CheckpointError,
+    listed,
+    load_checkpoint,
+    weight_mismatch,
+)
 
 __all__ = ["ResumeCheckpoint", "check_weights", "read_resume_checkpoint"]
 
@@ -70,8 +76,7 @@ def _class_names(class_path: str) -> set[str]:
 
 
 def _listed(items: list[str]) -> str:
-    more = len(items) - _MAX_LISTED
-    return ", ".join(items[:_MAX_LISTED]) + (f" and {more} more" if more > 0 else "")
+    return listed(items, _MAX_LISTED)
 
 
 def _short(value: Any, limit: int = 40) -> str:
@@ -164,23 +169,11 @@ def check_weights(ckpt: ResumeCheckpoint, model: torch.nn.Module) -> None:
             parts.append(f"network sizes differ: {_listed(sizes)}")
     own = {k: tuple(v.shape) for k, v in model.state_dict().items() if not is_lazy(v)}
     if not parts:
-        other = [
-            f"{k} (checkpoint {list(ckpt.shapes[k])}, model {list(s)})"
-            for k, s in own.items()
-            if k in ckpt.shapes and ckpt.shapes[k] != s
-        ]
-        if other:
-            parts.append(f"{len(other)} weight(s) of another size: {_listed(other)}")
         # A module that builds layers in configure_model has them only later.
         hook = getattr(type(model), "configure_model", None)
         builds_later = hook is not getattr(LightningModule, "configure_model", None)
-        if getattr(model, "strict_loading", True) and not builds_later:
-            missing = [k for k in own if k not in ckpt.shapes]
-            unexpected = [k for k in ckpt.shapes if k not in own]
-            if missing:
-                parts.append(f"{len(missing)} missing: {_listed(missing)}")
-            if unexpected:
-                parts.append(f"{len(unexpected)} unexpected: {_listed(unexpected)}")
+        names = getattr(model, "strict_loading", True) and not builds_later
+        parts += weight_mismatch(own, ckpt.shapes, names, ("checkpoint", "model"))
     if parts:
         raise CheckpointError(
             f"{ckpt.path} does not fit the recipe's model ({'; '.join(parts)}); give the "
