@@ -223,9 +223,7 @@ def _fit(
     return ckpts[-1], wall
 
 
-def _row(
-    metrics: dict[str, Any], ckpt: Path, base_metrics: dict[str, Any] | None, wall: float
-) -> dict[str, Any]:
+def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
     """The figures of one (variant, evaluation set) from ``evaluate``'s metrics."""
     from blindkit.checkpoint import load_checkpoint
 
@@ -372,7 +370,7 @@ def run_blindness(
                             batch_size=p.eval_batch,
                             progress=False,
                         )
-                        row = _row(m, ckpt, None, wall)
+                        row = _row(m, ckpt, wall)
                         row.update(dataset=name, eval_set=set_name, variant=v, seed=seed)
                         row["nonblind_wall_s"] = round(base[1], 1)
                         results["rows"].append(row)
