@@ -116,15 +116,20 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
     """
     path = find_recipe(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise RecipeError(
+            f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
+        ) from None
     except yaml.YAMLError as exc:
         raise RecipeError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
     if data is None:
-        data = {}
+        raise RecipeError(f"{path}: the recipe is empty (it needs at least '{VERSION_KEY}: 1')")
     if not isinstance(data, dict):
         raise RecipeError(f"{path}: a recipe must be a mapping, got {type(data).__name__}")
+    _check_structure(data, path)
     version = data.pop(VERSION_KEY, RECIPE_VERSION)
-    if version != RECIPE_VERSION:
+    if type(version) is not int or version != RECIPE_VERSION:  # True == 1 in Python
         raise RecipeError(
             f"{path}: {VERSION_KEY}: {version!r} is not supported; this blindkit reads version "
             f"{RECIPE_VERSION}"
@@ -153,19 +158,66 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
     return merge(base, resolve_short_names(data))
 
 
-def resolve_short_names(node: Any) -> Any:
-    """Replace every ``class_path: <registry name>`` by the component's import path."""
+#: Nodes a recipe may hold once its YAML aliases are expanded: a few hundred is usual; a
+#: "billion laughs" of nested aliases reaches millions in a few hundred bytes.
+MAX_EXPANDED_NODES = 100_000
+
+
+def _check_structure(data: dict[str, Any], path: Path) -> None:
+    """Refuse non-string keys and alias bombs, before anything walks the tree."""
+    sizes: dict[int, int] = {}
+
+    def size(node: Any, where: str) -> int:
+        key = id(node)
+        if key in sizes:  # a shared (aliased) node: counted again, walked once
+            return sizes[key]
+        sizes[key] = 1  # guards against a node that contains itself
+        total = 1
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if not isinstance(k, str):
+                    raise RecipeError(
+                        f"{path}: key {k!r} under '{where or '(top)'}' is not a string "
+                        f"({type(k).__name__}); quote it"
+                    )
+                total += size(v, f"{where}.{k}" if where else k)
+        elif isinstance(node, list):
+            total += sum(size(v, f"{where}[{i}]") for i, v in enumerate(node))
+        sizes[key] = total
+        if total > MAX_EXPANDED_NODES:
+            raise RecipeError(
+                f"{path}: the recipe expands to more than {MAX_EXPANDED_NODES:,} values through "
+                "YAML aliases (&anchor / *alias); write the repeated parts out or use compose"
+            )
+        return total
+
+    size(data, "")
+
+
+def resolve_short_names(node: Any, _done: dict[int, Any] | None = None) -> Any:
+    """Replace every ``class_path: <registry name>`` by the component's import path.
+
+    A node shared through a YAML alias is resolved once and stays shared, so a recipe of
+    nested aliases is not expanded.
+    """
+    done = {} if _done is None else _done
+    if not isinstance(node, (dict, list)):
+        return node
+    if id(node) in done:
+        return done[id(node)]
     if isinstance(node, dict):
-        out = {}
+        out: dict[str, Any] = {}
+        done[id(node)] = out
         for k, v in node.items():
             if k == "class_path" and isinstance(v, str):
                 out[k] = REGISTRY.resolve_class_path(v)
             else:
-                out[k] = resolve_short_names(v)
+                out[k] = resolve_short_names(v, done)
         return out
-    if isinstance(node, list):
-        return [resolve_short_names(v) for v in node]
-    return node
+    items: list[Any] = []
+    done[id(node)] = items
+    items.extend(resolve_short_names(v, done) for v in node)
+    return items
 
 
 def _import(path: str) -> Any:
