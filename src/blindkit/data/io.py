@@ -22,7 +22,8 @@ __all__ = ["IMAGE_SUFFIXES", "read_image", "read_mask", "read_rgba", "to_uint8",
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
 
-def _decode(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
+def _decode_raw(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
+    """The file's pixels as OpenCV decodes them (any dtype), or ``error`` naming the file."""
     p = Path(path)
     if not p.is_file():
         raise error(f"{p}: file not found")
@@ -30,16 +31,32 @@ def _decode(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
         data = np.fromfile(p, dtype=np.uint8)
     except OSError as exc:
         raise error(f"{p}: cannot read ({exc})") from exc
-    arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    try:
+        arr = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    except cv2.error as exc:  # e.g. a header claiming more pixels than OpenCV allows
+        text = str(exc)
+        if "CV_IO_MAX_IMAGE_PIXELS" in text:
+            why = "its header claims more pixels than OpenCV decodes (CV_IO_MAX_IMAGE_PIXELS)"
+        else:
+            why = next((ln.strip() for ln in text.splitlines() if ln.strip()), "OpenCV error")
+        raise error(f"{p}: cannot decode: {why}") from None
     if arr is None:
         raise error(f"{p}: not a readable image (corrupt or unsupported format)")
+    return arr
+
+
+def _to_unit(arr: np.ndarray, path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
     if arr.dtype == np.uint8:
         return arr.astype(np.float32) / 255.0
     if arr.dtype == np.uint16:
         return arr.astype(np.float32) / 65535.0
     if arr.dtype in (np.float32, np.float64):
         return np.clip(arr.astype(np.float32), 0.0, 1.0)
-    raise error(f"{p}: unsupported pixel type {arr.dtype}")
+    raise error(f"{Path(path)}: unsupported pixel type {arr.dtype}")
+
+
+def _decode(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
+    return _to_unit(_decode_raw(path, error), path, error)
 
 
 def _channels(
@@ -88,10 +105,18 @@ def read_rgba(path: str | os.PathLike[str]) -> tuple[Tensor, Tensor | None]:
 def read_mask(path: str | os.PathLike[str], threshold: float = 0.5) -> Tensor:
     """Read a mask as binary ``(1, H, W)`` float: a pixel is on where any channel > threshold.
 
+    Encodings: 0/255 (8-bit), 0/65535 (16-bit) or float in [0, 1]; an integer mask whose
+    largest value is 1 is a 0/1 label mask (what ``pycocotools``' ``annToMask`` gives when
+    written directly) and is read as such, not as an almost-black image.
+
     Raises:
         MaskError: the file is missing, corrupt, or of an unsupported layout.
     """
-    arr = _decode(path, MaskError)
+    raw = _decode_raw(path, MaskError)
+    if raw.dtype in (np.uint8, np.uint16) and raw.size and int(raw.max()) == 1:
+        arr = raw.astype(np.float32)  # 0/1 labels
+    else:
+        arr = _to_unit(raw, path, MaskError)
     if arr.ndim == 3:
         arr = arr[:, :, :3].max(axis=2) if arr.shape[2] != 2 else arr[:, :, 0]
     return torch.from_numpy((arr > threshold).astype(np.float32))[None]
