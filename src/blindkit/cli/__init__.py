@@ -13,6 +13,7 @@ import importlib.util
 import sys
 from collections.abc import Sequence
 
+from blindkit.cli.experiment import EXPERIMENTS
 from blindkit.registry import load_plugins
 
 __all__ = ["COMMANDS", "main"]
@@ -32,7 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "blindkit.cli.export:main",
         "export the encoder or the autoencoder (onnx, torchscript)",
     ),
-    "experiment": ("blindkit.cli.experiment:main", "run a whole experiment chain (carpark)"),
+    "experiment": (
+        "blindkit.cli.experiment:main",
+        f"run a whole experiment chain ({', '.join(EXPERIMENTS)})",
+    ),
     "recipe": ("blindkit.cli.recipe:main", "list, show and validate recipes"),
 }
 
