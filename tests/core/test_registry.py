@@ -94,3 +94,18 @@ def test_strict_mode_names_the_plugin(tmp_path, clean_registry):
 def test_missing_plugin_path_is_reported(tmp_path, clean_registry):
     with pytest.warns(UserWarning, match="does not exist"):
         load_plugins([tmp_path / "nope.py"], use_env=False)
+
+
+def test_a_plugin_calling_sys_exit_is_reported_not_obeyed(tmp_path, clean_registry):
+    bad = _write_plugin(tmp_path, "bk_exits", "import sys\nsys.exit(3)\n")
+    with pytest.warns(UserWarning, match=r"bk_exits.*called sys.exit\(3\)"):
+        results = load_plugins([bad], use_env=False)
+    assert results[-1].error and "sys.exit(3)" in results[-1].error
+
+
+def test_cli_refuses_a_plugins_path_that_does_not_exist(tmp_path, capsys):
+    from blindkit.cli import main
+
+    assert main(["--plugins", str(tmp_path / "nope.py"), "plugins", "list"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "nope.py: no such file or folder" in err

@@ -12,6 +12,7 @@ import importlib
 import importlib.util
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from blindkit.cli.experiment import EXPERIMENTS
 from blindkit.registry import load_plugins
@@ -97,6 +98,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``blindkit`` command line; returns the exit status."""
     args = list(sys.argv[1:] if argv is None else argv)
     paths, args = _split_plugins(args)
+    missing = [p for p in paths if not Path(p).expanduser().exists()]
+    if missing:  # named on the command line: an error, not a warning to scroll past
+        print(f"blindkit: error: --plugins {missing[0]}: no such file or folder", file=sys.stderr)
+        return 2
     load_plugins(paths)
     if not args or args[0] in ("-h", "--help", "help"):
         print(_usage())
