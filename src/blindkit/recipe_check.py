@@ -10,8 +10,11 @@
    sections parsed on its own;
 3. the paths that must exist: init arguments named in :data:`PATH_ARGS` (relative paths are
    taken from the working directory, as ``blindkit fit`` would) and ``ckpt_path``;
-4. the class set against the categories of every COCO source (its annotation file's
-   ``categories``), with the list of categories in the error.
+4. every source's own sample check (:meth:`blindkit.data.Source.check`: a mask folder opens
+   :data:`SAMPLE_FILES` masks for their names, encodings and sizes), then the class set against
+   the categories each source lists (:meth:`blindkit.data.Source.list_categories`: a COCO
+   annotation file's ``categories``, a mask folder's file names, a plugin's own list), with the
+   list of categories in the error. Sources that list none are checked at setup.
 
 Every problem is a :class:`~blindkit.recipe.RecipeError` with one line naming the recipe and
 the dotted key.
@@ -38,7 +41,10 @@ from lightning.pytorch.cli import LightningArgumentParser
 
 from blindkit.recipe import RecipeError, _resolve_class, load_recipe, merge, validate_recipe
 
-__all__ = ["PATH_ARGS", "check_recipe"]
+__all__ = ["PATH_ARGS", "SAMPLE_FILES", "check_recipe"]
+
+#: How many files of each source ``recipe validate`` opens (:meth:`Source.check`).
+SAMPLE_FILES = 16
 
 #: Init arguments that name inputs which must exist: ``"file"`` or ``"dir"``. A string given
 #: to ``encoder`` is a checkpoint path (a module given as ``class_path`` is not checked).
@@ -151,19 +157,54 @@ def _check_paths(config: Mapping[str, Any], source: str) -> None:
                 _check_path(init_args[key], kind, f"{where}.init_args.{key}", source)
 
 
+def _instantiate(value: Any, where: str, source: str) -> Any:
+    """Nested ``{class_path, init_args}`` nodes built, depth first (lists too)."""
+    if isinstance(value, Mapping) and "class_path" in value:
+        return _build(value, where, source)
+    if isinstance(value, list):
+        return [_instantiate(v, f"{where}[{i}]", source) for i, v in enumerate(value)]
+    return value
+
+
 def _build(node: Mapping[str, Any], where: str, source: str) -> Any:
     cls = _resolve_class(str(node["class_path"]), where, source)
+    init_args = dict(node.get("init_args") or {})
+    kwargs = {k: _instantiate(v, f"{where}.init_args.{k}", source) for k, v in init_args.items()}
     try:
-        return cls(**dict(node.get("init_args") or {}))
+        return cls(**kwargs)
     except Exception as exc:
         raise RecipeError(f"{source}: {where}: {type(exc).__name__}: {exc}") from None
 
 
+def _source_categories(src: Any, ann_where: str, source: str) -> tuple[list[str], str] | None:
+    """A built source's class names and their listing for messages; ``None`` if it lists none.
+
+    Uses :meth:`blindkit.data.Source.list_categories`; a COCO file's listing carries the ids.
+    """
+    from blindkit.data.coco import CocoInstances, load_coco_json
+    from blindkit.data.errors import DataError
+
+    try:
+        if isinstance(src, CocoInstances):  # its categories are in the annotation file
+            data = load_coco_json(src.annotation_file)
+            cats = {
+                int(c["id"]): str(c["name"])
+                for c in data["categories"]
+                if isinstance(c, dict) and "id" in c and "name" in c
+            }
+            listing = ", ".join(f"{n} ({k})" for k, n in sorted(cats.items()))
+            return list(cats.values()), f"{src.annotation_file}: {listing}"
+        names = src.list_categories()
+    except DataError as exc:
+        raise RecipeError(f"{source}: {ann_where}: {exc}") from None
+    return None if names is None else (list(names), f"{src.name}: {', '.join(names)}")
+
+
 def _check_class_names(config: Mapping[str, Any], source: str) -> None:
     from blindkit.data.class_sets import ClassSet
-    from blindkit.data.coco import CocoInstances, load_coco_json
-    from blindkit.data.errors import ClassSetError, DataError
+    from blindkit.data.errors import ClassSetError
     from blindkit.data.folders import ImageFolder
+    from blindkit.data.source import Source
 
     for where, node in _nodes(config, ""):
         init_args = node.get("init_args") or {}
@@ -180,29 +221,33 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
         found: list[str] = []
         listings: list[str] = []
         unchecked = False
-        for i, src in enumerate(sources):
-            if not isinstance(src, Mapping) or "class_path" not in src:
+        for i, src_node in enumerate(sources):
+            if not isinstance(src_node, Mapping) or "class_path" not in src_node:
                 continue
             key = f"{where}.init_args.sources[{i}]"
-            cls = _resolve_class(str(src["class_path"]), key, source)
-            if isinstance(cls, type) and issubclass(cls, ImageFolder):
+            try:
+                src = _build(src_node, key, source)
+            except RecipeError:  # types were parsed above; what cannot be built here is left
+                unchecked = True  # to setup (e.g. a plugin's argument that needs its runtime)
                 continue
-            if not (isinstance(cls, type) and issubclass(cls, CocoInstances)):
+            if not isinstance(src, Source):
+                continue
+            problems = src.check(class_set, sample=SAMPLE_FILES)
+            if problems:
+                more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
+                raise RecipeError(f"{source}: {key}: {problems[0]}{more}")
+            if isinstance(src, ImageFolder):  # backgrounds only: no classes
+                continue
+            listed = _source_categories(src, f"{key}.init_args", source)
+            if listed is None:
                 unchecked = True
                 continue
-            ann = (src.get("init_args") or {}).get("annotation_file")
-            try:
-                data = load_coco_json(str(ann))
-            except DataError as exc:
-                raise RecipeError(f"{source}: {key}.init_args.annotation_file: {exc}") from None
-            cats = {
-                int(c["id"]): str(c["name"])
-                for c in data["categories"]
-                if isinstance(c, dict) and "id" in c and "name" in c
-            }
-            listings.append(f"{ann}: " + ", ".join(f"{n} ({k})" for k, n in sorted(cats.items())))
+            cats, listing = listed
+            listings.append(listing)
             with contextlib.suppress(ClassSetError):  # no class of the set in this source
-                found += list(class_set.resolve(cats, source=str(ann), strict=False).values())
+                found += list(
+                    class_set.resolve(dict(enumerate(cats)), source=src.name, strict=False).values()
+                )
         if not listings or unchecked:
             continue  # a class may live in a source whose classes are only known at setup
         missing = class_set.missing(found)
@@ -210,7 +255,7 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
             names = ", ".join(map(repr, missing or class_set.names))
             raise RecipeError(
                 f"{source}: {where}.init_args.class_set: class set {class_set.name!r}: {names} "
-                f"is not a category of the COCO sources; categories of {'; '.join(listings)}"
+                f"is not a category of the sources; categories of {'; '.join(listings)}"
             )
 
 

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from blindkit.data import BadSampleLog, BlindDataModule, ClassSet, CocoInstances, Overlay
 from blindkit.data.class_sets import Car
 from blindkit.data.errors import AnnotationError, BadImageError, DataError, EmptySplitError
-from blindkit.data.io import read_image, read_mask, read_rgba
+from blindkit.data.io import read_image, read_rgba
+from blindkit.data.masks import read_mask
 from blindkit.data.source import HeldOutSplit
 
 

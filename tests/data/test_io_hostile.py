@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from blindkit.data.errors import BadImageError, MaskError
-from blindkit.data.io import read_image, read_mask
+from blindkit.data.io import read_image
+from blindkit.data.masks import read_mask
 
 
 @pytest.mark.parametrize("on", [1, 255])
@@ -24,11 +25,13 @@ def test_a_0_1_mask_reads_like_a_0_255_one(tmp_path: Path, on: int) -> None:
     assert got.shape == (1, 8, 8) and int(got.sum()) == 9 and got[0, 3, 4] == 1.0
 
 
-def test_a_faint_soft_mask_stays_below_the_threshold(tmp_path: Path) -> None:
+def test_a_faint_mask_never_vanishes(tmp_path: Path) -> None:
     m = np.zeros((8, 8), np.uint8)
-    m[0, 0], m[1, 1] = 2, 90  # max 90 / 255 < 0.5: nothing on; not mistaken for 0/1 labels
-    cv2.imwrite(str(tmp_path / "soft.png"), m)
-    assert read_mask(tmp_path / "soft.png").sum() == 0
+    m[0, 0], m[1, 1] = 2, 90  # all below half scale: two instance ids, not an empty mask
+    cv2.imwrite(str(tmp_path / "faint.png"), m)
+    assert read_mask(tmp_path / "faint.png").sum() == 2
+    with pytest.raises(MaskError, match=r"faint\.png: soft mask .* none above the threshold"):
+        read_mask(tmp_path / "faint.png", encoding="soft")
 
 
 def _png_claiming(width: int, height: int) -> bytes:

@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from pathlib import Path
 
 import torch
@@ -20,7 +20,8 @@ from torch import Tensor
 
 from blindkit.data.class_sets import ClassSet
 from blindkit.data.errors import BadImageError, DataError, EmptySplitError, MaskError
-from blindkit.data.io import IMAGE_SUFFIXES, read_mask, read_rgba
+from blindkit.data.io import IMAGE_SUFFIXES, read_rgba
+from blindkit.data.masks import MaskEncoding, read_mask, read_mask_labels
 from blindkit.data.source import (
     BadSampleLog,
     ImageRef,
@@ -121,6 +122,39 @@ class CutoutFolder(Source):
                 index.objects.append(ObjectRef(ImageRef(key, str(f), key), key, cname))
         return index
 
+    def list_categories(self) -> list[str] | None:
+        """Sub-folder names, plus ``class_name`` for flat files (``None`` if it is unset)."""
+        root = Path(self.root)
+        names: set[str] = set()
+        for f in list_images(root, recursive=True, suffixes=(".png",)):
+            parts = f.relative_to(root).parts
+            if len(parts) > 1:
+                names.add(parts[0])
+            elif self.class_name is None:
+                return None  # a flat file takes the class set's name
+            else:
+                names.add(self.class_name)
+        return sorted(names)
+
+    def check(self, class_set: ClassSet | None, sample: int = 16) -> list[str]:
+        """Open the first ``sample`` cut-outs: readable, with an alpha channel."""
+        try:
+            files = list_images(self.root, recursive=True, suffixes=(".png",))
+        except DataError as exc:
+            return [str(exc)]
+        if not files:
+            return [f"{self.root}: no PNG cut-outs"]
+        problems = []
+        for f in files[:sample]:
+            try:
+                _, alpha = read_rgba(f)
+            except DataError as exc:
+                problems.append(str(exc))
+                continue
+            if alpha is None:
+                problems.append(f"{f}: cut-out has no alpha channel (need RGBA PNG)")
+        return problems
+
     def load_objects(
         self, ref: ImageRef, objects: Sequence[ObjectRef]
     ) -> list[tuple[Tensor, Tensor]]:
@@ -135,22 +169,43 @@ class CutoutFolder(Source):
         return [crop_to_mask(rgb, alpha, ref.path)] * len(objects)
 
 
-_MASK_NAME = re.compile(r"^(?P<id>[^_]+)_(?P<cls>.+)$")
-
-
 def _norm_id(s: str) -> str:
     return str(int(s)) if s.isdigit() else s
 
 
+_INSTANCE_SUFFIX = re.compile(r"^(?P<cls>.+?)_(?P<k>\d+)$")
+
+
+def split_mask_name(stem: str, image_ids: Collection[str]) -> tuple[str, str] | None:
+    """Split a mask file stem ``<id>_<class>`` or ``<id>_<class>_<k>`` into ``(id, class)``.
+
+    ``<id>`` is the longest prefix (ending before an ``_``) that is the id of an image in
+    ``image_ids`` (normalised: ``00012`` = ``12``), so ids may hold underscores; a trailing
+    ``_<digits>`` after the class is an instance number and is not part of the class.
+
+    Returns:
+        ``(normalised id, class)``, or ``None`` when no prefix names an image.
+    """
+    cuts = [i for i, ch in enumerate(stem) if ch == "_"]
+    for i in reversed(cuts):
+        iid, rest = _norm_id(stem[:i]), stem[i + 1 :]
+        if iid in image_ids and rest:
+            m = _INSTANCE_SUFFIX.match(rest)
+            return iid, (m["cls"] if m else rest)
+    return None
+
+
 @register("mask_provider", "mask-folder")
 class MaskFolder(Source):
-    """Images with per-class mask PNGs named ``<id>_<class>.png`` (CelebAMask-HQ layout).
+    """Images with per-class or per-instance mask PNGs (CelebAMask-HQ layout and its extensions).
 
     Masks are searched recursively under ``mask_dir`` (CelebAMask-HQ spreads them over
-    numbered sub-folders). ``<id>`` has no underscore and matches the image's file stem; all-digit
-    ids compare as numbers (``00012`` = ``12``). A class is everything after the first ``_``
-    (``eye_g``). Images with a non-empty mask of the class set are Z_c'; each such mask file is one
-    object to cut out; all other images are Z_c.
+    numbered sub-folders) and named ``<id>_<class>.png`` (one class mask per image, e.g.
+    ``00012_eye_g.png``) or ``<id>_<class>_<k>.png`` (one file per instance). ``<id>`` is an
+    image's file stem (it may hold underscores; all-digit ids compare as numbers, ``00012`` =
+    ``12``). Each file is decoded by :func:`blindkit.data.masks.read_mask_labels`: a file may
+    hold several instances (an instance-id or palette image), and each instance is one object to
+    cut out. Images with a non-empty mask of the class set are Z_c'; all other images are Z_c.
 
     Args:
         image_dir: the images.
@@ -159,6 +214,8 @@ class MaskFolder(Source):
             CelebAMask-HQ's masks are 512 px for 1024 px images. Otherwise a size mismatch is
             a :class:`MaskError`.
         min_area: smallest mask area (pixels, at the mask's own size) of an object to cut out.
+        encoding: how mask values are read: ``"auto"`` (the rules of
+            :mod:`blindkit.data.masks`), ``"binary"``, ``"soft"`` or ``"labels"``.
         name: label for messages; defaults to the image folder's name.
     """
 
@@ -168,16 +225,22 @@ class MaskFolder(Source):
         mask_dir: str,
         resize_masks: bool = False,
         min_area: float = 64.0,
+        encoding: MaskEncoding = "auto",
         name: str | None = None,
     ) -> None:
         super().__init__(name or Path(image_dir).name)
+        if encoding not in ("auto", "binary", "soft", "labels"):
+            raise MaskError(
+                f"{self.name}: encoding must be 'auto', 'binary', 'soft' or 'labels', "
+                f"got {encoding!r}"
+            )
         self.image_dir, self.mask_dir = str(image_dir), str(mask_dir)
         self.resize_masks, self.min_area = resize_masks, float(min_area)
+        self.encoding: MaskEncoding = encoding
         self._masks: dict[str, list[str]] = {}  # image key -> class mask files
 
-    def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
-        if class_set is None:
-            raise DataError(f"{self.name}: MaskFolder needs a class set")
+    def _images(self) -> tuple[dict[str, Path], list[Path]]:
+        """Images by normalised id, and the mask files."""
         mask_files = list_images(self.mask_dir, recursive=True, suffixes=(".png",))
         mask_set = {p.resolve() for p in mask_files}
         images: dict[str, Path] = {}
@@ -187,19 +250,40 @@ class MaskFolder(Source):
             images.setdefault(_norm_id(f.stem), f)
         if not images:
             raise EmptySplitError(f"{self.image_dir}: no images")
+        return images, mask_files
+
+    def _named(
+        self, mask_files: list[Path], images: dict[str, Path], bad: BadSampleLog
+    ) -> dict[str, list[tuple[str, Path]]]:
         per_image: dict[str, list[tuple[str, Path]]] = {}
-        classes: set[str] = set()
         for m in mask_files:
-            match = _MASK_NAME.match(m.stem)
-            if match is None:
-                bad.report(MaskError(f"{m}: mask name is not <id>_<class>.png"))
+            named = split_mask_name(m.stem, images)
+            if named is None:
+                bad.report(MaskError(self._unnamed(m)))
                 continue
-            iid, cls = _norm_id(match["id"]), match["cls"]
-            if iid not in images:
-                bad.report(MaskError(f"{m}: names image id {match['id']}, not in {self.image_dir}"))
-                continue
-            classes.add(cls)
-            per_image.setdefault(iid, []).append((cls, m))
+            per_image.setdefault(named[0], []).append((named[1], m))
+        return per_image
+
+    def _unnamed(self, m: Path) -> str:
+        if "_" not in m.stem:
+            return f"{m}: mask name is not <id>_<class>.png or <id>_<class>_<k>.png"
+        return (
+            f"{m}: names image id {m.stem.split('_')[0]} (or a longer prefix), which is not "
+            f"the stem of an image in {self.image_dir}"
+        )
+
+    def list_categories(self) -> list[str]:
+        """The classes named by the mask files (no mask is decoded)."""
+        images, mask_files = self._images()
+        named = (split_mask_name(m.stem, images) for m in mask_files)
+        return sorted({n[1] for n in named if n is not None})
+
+    def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
+        if class_set is None:
+            raise DataError(f"{self.name}: MaskFolder needs a class set")
+        images, mask_files = self._images()
+        per_image = self._named(mask_files, images, bad)
+        classes = {cls for files in per_image.values() for cls, _ in files}
         cats = dict(enumerate(sorted(classes)))
         targets = (
             set(class_set.resolve(cats, self.mask_dir, strict=False).values()) if cats else set()
@@ -210,28 +294,70 @@ class MaskFolder(Source):
         self._masks = {}
         for iid, f in sorted(images.items()):
             ref = ImageRef(relative_key(f, self.image_dir), str(f), iid)
-            objs = []
+            files: list[str] = []
+            objs: list[ObjectRef] = []
             for cls, m in per_image.get(iid, []):
                 if cls not in targets:
                     continue
                 try:
-                    area = float(read_mask(m).sum())
+                    labels = read_mask_labels(m, self.encoding)
                 except DataError as exc:
                     bad.report(exc)
                     continue
-                if area > 0:
-                    objs.append((cls, m, area))
-            if not objs:
+                areas = torch.bincount(labels.flatten())[1:]
+                if not bool((areas > 0).any()):
+                    continue
+                files.append(str(m))
+                key = relative_key(m, self.mask_dir)
+                several = int((areas > 0).sum()) > 1
+                objs += [
+                    ObjectRef(ref, f"{key}#{k + 1}" if several else key, cls, float(a))
+                    for k, a in enumerate(areas.tolist())
+                    if a > 0 and a >= self.min_area
+                ]
+            if not files:
                 index.backgrounds.append(ref)
                 continue
             index.naturals.append(ref)
-            self._masks[ref.key] = [str(m) for _, m, _ in objs]
-            index.objects += [
-                ObjectRef(ref, relative_key(m, self.mask_dir), cls, a)
-                for cls, m, a in objs
-                if a >= self.min_area
-            ]
+            self._masks[ref.key] = files
+            index.objects += objs
         return index
+
+    def check(self, class_set: ClassSet | None, sample: int = 16) -> list[str]:
+        """Open the first ``sample`` mask files: names, values and sizes against their images.
+
+        Returns:
+            one line per problem found (empty when none).
+        """
+        from blindkit.data.io import read_image
+
+        problems: list[str] = []
+        try:
+            images, mask_files = self._images()
+        except DataError as exc:
+            return [str(exc)]
+        if not mask_files:
+            return [f"{self.mask_dir}: no mask PNGs"]
+        unnamed = [m for m in mask_files if split_mask_name(m.stem, images) is None]
+        if unnamed:
+            problems.append(f"{self._unnamed(unnamed[0])} ({len(unnamed)} of {len(mask_files)})")
+        for m in [m for m in mask_files if m not in unnamed][:sample]:
+            named = split_mask_name(m.stem, images)
+            assert named is not None
+            try:
+                labels = read_mask_labels(m, self.encoding)
+                if self.resize_masks:
+                    continue
+                h, w = read_image(images[named[0]]).shape[1:]
+            except DataError as exc:
+                problems.append(str(exc))
+                continue
+            if tuple(labels.shape) != (h, w):
+                problems.append(
+                    f"{m}: mask is {labels.shape[0]}x{labels.shape[1]} but its image is {h}x{w} "
+                    "(set resize_masks: true to resize)"
+                )
+        return problems
 
     def _fit(self, mask: Tensor, size: tuple[int, int], file: str) -> Tensor:
         if tuple(mask.shape[1:]) == size:
@@ -249,7 +375,7 @@ class MaskFolder(Source):
             raise MaskError(f"{self.name}: image {ref.path} has no class mask")
         out = torch.zeros(1, *size)
         for f in files:
-            out = torch.maximum(out, self._fit(read_mask(f), size, f))
+            out = torch.maximum(out, self._fit(read_mask(f, encoding=self.encoding), size, f))
         return out
 
     def load_objects(
@@ -259,6 +385,9 @@ class MaskFolder(Source):
         size = (int(image.shape[1]), int(image.shape[2]))
         out = []
         for obj in objects:
-            f = str(Path(self.mask_dir) / obj.object_id)
-            out.append(crop_to_mask(image, self._fit(read_mask(f), size, f), f))
+            rel, _, k = obj.object_id.partition("#")
+            f = str(Path(self.mask_dir) / rel)
+            labels = read_mask_labels(f, self.encoding)
+            mask = (labels == int(k)) if k else (labels > 0)
+            out.append(crop_to_mask(image, self._fit(mask.float()[None], size, f), f))
         return out

@@ -1,6 +1,8 @@
-"""Image and mask files to tensors and back (OpenCV; no PIL needed).
+"""Image files to tensors and back (OpenCV; no PIL needed).
 
-Every reader returns float tensors in ``[0, 1]``: images ``(3, H, W)`` RGB, masks ``(1, H, W)``.
+Mask files are read by :mod:`blindkit.data.masks`, on top of :func:`decode_raw`.
+
+Every reader returns float tensors in ``[0, 1]``: images ``(3, H, W)`` RGB.
 Grayscale images are repeated to three channels, RGBA images are split into RGB and alpha,
 8- and 16-bit files are both scaled by their own maximum value.
 """
@@ -15,14 +17,14 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from blindkit.data.errors import BadImageError, MaskError
+from blindkit.data.errors import BadImageError
 
-__all__ = ["IMAGE_SUFFIXES", "read_image", "read_mask", "read_rgba", "to_uint8", "write_png"]
+__all__ = ["IMAGE_SUFFIXES", "decode_raw", "read_image", "read_rgba", "to_uint8", "write_png"]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
 
-def _decode_raw(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
+def decode_raw(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
     """The file's pixels as OpenCV decodes them (any dtype), or ``error`` naming the file."""
     p = Path(path)
     if not p.is_file():
@@ -56,7 +58,7 @@ def _to_unit(arr: np.ndarray, path: str | os.PathLike[str], error: type[Exceptio
 
 
 def _decode(path: str | os.PathLike[str], error: type[Exception]) -> np.ndarray:
-    return _to_unit(_decode_raw(path, error), path, error)
+    return _to_unit(decode_raw(path, error), path, error)
 
 
 def _channels(
@@ -100,26 +102,6 @@ def read_rgba(path: str | os.PathLike[str]) -> tuple[Tensor, Tensor | None]:
     rgb, alpha = _channels(_decode(path, BadImageError), path)
     a = None if alpha is None else torch.from_numpy(np.ascontiguousarray(alpha))[None]
     return _chw(rgb), a
-
-
-def read_mask(path: str | os.PathLike[str], threshold: float = 0.5) -> Tensor:
-    """Read a mask as binary ``(1, H, W)`` float: a pixel is on where any channel > threshold.
-
-    Encodings: 0/255 (8-bit), 0/65535 (16-bit) or float in [0, 1]; an integer mask whose
-    largest value is 1 is a 0/1 label mask (what ``pycocotools``' ``annToMask`` gives when
-    written directly) and is read as such, not as an almost-black image.
-
-    Raises:
-        MaskError: the file is missing, corrupt, or of an unsupported layout.
-    """
-    raw = _decode_raw(path, MaskError)
-    if raw.dtype in (np.uint8, np.uint16) and raw.size and int(raw.max()) == 1:
-        arr = raw.astype(np.float32)  # 0/1 labels
-    else:
-        arr = _to_unit(raw, path, MaskError)
-    if arr.ndim == 3:
-        arr = arr[:, :, :3].max(axis=2) if arr.shape[2] != 2 else arr[:, :, 0]
-    return torch.from_numpy((arr > threshold).astype(np.float32))[None]
 
 
 def to_uint8(x: Tensor) -> np.ndarray:

@@ -40,7 +40,8 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from blindkit.data.errors import DataError, OverlaySetError
-from blindkit.data.io import read_image, read_mask, write_png
+from blindkit.data.io import read_image, write_png
+from blindkit.data.masks import read_mask
 
 __all__ = [
     "FORMAT_VERSION",

@@ -152,7 +152,13 @@ class HeldOutSplit:
             p = Path(keys_file)
             if not p.is_file():
                 raise DataError(f"{p}: held-out keys file not found")
-            self._keys = frozenset(ln.strip() for ln in p.read_text().splitlines() if ln.strip())
+            try:
+                text = p.read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as exc:
+                raise DataError(
+                    f"{p}: cannot read the held-out keys file as UTF-8 text ({exc})"
+                ) from None
+            self._keys = frozenset(ln.strip() for ln in text.splitlines() if ln.strip())
 
     def __repr__(self) -> str:
         return f"HeldOutSplit(fraction={self.fraction}, seed={self.seed}, keys_file={self.keys_file!r})"
@@ -206,6 +212,28 @@ class Source(ABC):
                 (plain image folders).
             bad: where to report bad samples (raise or skip-and-count).
         """
+
+    def list_categories(self) -> list[str] | None:
+        """Every class name the source knows, read cheaply (no image decoded), or ``None``.
+
+        ``blindkit recipe validate`` checks a recipe's class set against it, so a source that
+        can list its classes (an annotation file, mask file names) should: a misspelt class is
+        then an error before training. ``None`` (the default) means "only known at setup".
+        """
+        return None
+
+    def check(self, class_set: ClassSet | None, sample: int = 16) -> list[str]:
+        """Open a sample of the source's files and return one line per problem found.
+
+        ``blindkit recipe validate`` calls it; the default checks nothing. Sources whose
+        files can be wrong in ways a scan would only meet mid-training (mask encodings, sizes,
+        names) override it.
+
+        Args:
+            class_set: the recipe's class set.
+            sample: how many files to open at most.
+        """
+        return []
 
     def load_image(self, ref: ImageRef) -> Tensor:
         """``(3, H, W)`` float image; checks the size the annotations state.

@@ -21,7 +21,8 @@ from blindkit.data import ClassSet
 from blindkit.data.cutouts import progress_bar
 from blindkit.data.errors import DataError, EmptySplitError, MaskError
 from blindkit.data.folders import list_images
-from blindkit.data.io import read_mask, write_png
+from blindkit.data.io import write_png
+from blindkit.data.masks import read_mask
 from blindkit.data.source import (
     BadSampleLog,
     ImageRef,
