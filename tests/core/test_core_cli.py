@@ -14,8 +14,8 @@ TINY = REPO / "recipes" / "experiments" / "tiny_blind.yaml"
 def test_fit_writes_a_checkpoint(tmp_path):
     code = main(["fit", "--config", "tiny_blind", "--trainer.default_root_dir", str(tmp_path)])
     assert code == 0
-    ckpts = list(tmp_path.rglob("*.ckpt"))
-    assert len(ckpts) == 1
+    ckpts = sorted(tmp_path.rglob("*.ckpt"))
+    assert [p.name for p in ckpts] == ["epoch=0-step=4.ckpt", "last.ckpt"]  # save_last is on
     from blindkit.checkpoint import load_vqvae
 
     net = load_vqvae(ckpts[0])

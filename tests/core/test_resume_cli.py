@@ -36,7 +36,7 @@ def half(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A checkpoint written by ``blindkit fit`` after one of two epochs (same schedule)."""
     root = tmp_path_factory.mktemp("half")
     assert _fit(root, "--trainer.max_epochs", "1") == 0
-    (ckpt,) = root.rglob("*.ckpt")
+    (ckpt,) = root.rglob("last.ckpt")
     return ckpt
 
 
@@ -53,8 +53,8 @@ def test_fit_resumes_through_the_cli_to_the_weights_of_an_uninterrupted_run(tmp_
     assert saved[NET_CONFIG_KEY]["channels"] == 32 and "blindkit_collapse_monitor" in saved
     assert _fit(tmp_path / "full") == 0
     assert _fit(tmp_path / "resumed", "--ckpt_path", str(half)) == 0
-    (full,) = (tmp_path / "full").rglob("*.ckpt")
-    (resumed,) = (tmp_path / "resumed").rglob("*.ckpt")
+    (full,) = (tmp_path / "full").rglob("last.ckpt")
+    (resumed,) = (tmp_path / "resumed").rglob("last.ckpt")
     a = torch.load(full, weights_only=True)
     b = torch.load(resumed, weights_only=True)
     assert a["global_step"] == b["global_step"] == 8

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
@@ -14,6 +15,7 @@ from blindkit.checkpoint import CheckpointError
 from blindkit.cli.resume import ResumeCheckpoint, check_weights, read_resume_checkpoint
 from blindkit.recipe import RecipeError, load_recipe, merge, validate_recipe
 from blindkit.registry import REGISTRY
+from blindkit.tasks.last_checkpoint import ensure_last_checkpoint, last_checkpoint_path
 
 __all__ = ["BlindkitCLI", "preprocess_args"]
 
@@ -167,8 +169,20 @@ class BlindkitCLI(LightningCLI):
             CLIError: names the sizes or weights that differ.
         """
         super().after_instantiate_classes()
+        if self.config.get("subcommand") == "fit":
+            ensure_last_checkpoint(self.trainer)
         if self._resume is not None:
             try:
                 check_weights(self._resume, self.model)
             except CheckpointError as exc:
                 raise CLIError(str(exc)) from None
+
+    def after_fit(self) -> None:
+        """End ``blindkit fit`` by saying where the checkpoints are."""
+        last = last_checkpoint_path(self.trainer)
+        if last is None or not last.is_file() or not self.trainer.is_global_zero:
+            return
+        cb = self.trainer.checkpoint_callback
+        best = getattr(cb, "best_model_path", "")
+        extra = f" (best: {best})" if best and Path(best) != last else ""
+        print(f"blindkit: checkpoint: {last}{extra}", file=sys.stderr)
