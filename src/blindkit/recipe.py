@@ -264,7 +264,9 @@ def _params(cls: Any) -> tuple[list[str], bool]:
     return names, has_kwargs
 
 
-def _validate_class_node(node: Mapping[str, Any], where: str, source: str) -> None:
+def _validate_class_node(
+    node: Mapping[str, Any], where: str, source: str, notes: list[str] | None = None
+) -> None:
     extra = [k for k in node if k not in ("class_path", "init_args", "dict_kwargs")]
     if extra:
         _check_keys(extra, ["class_path", "init_args", "dict_kwargs"], where, source, "a component")
@@ -273,6 +275,14 @@ def _validate_class_node(node: Mapping[str, Any], where: str, source: str) -> No
     if not isinstance(init_args, dict):
         raise RecipeError(f"{source}: {where}.init_args must be a mapping")
     names, has_kwargs = _params(cls)
+    free = node.get("dict_kwargs") or {}
+    unknown = [k for k in (free if isinstance(free, dict) else {}) if k not in names]
+    if has_kwargs and unknown and notes is not None:
+        notes.append(
+            f"{source}: {where}.dict_kwargs: {cls.__module__}.{cls.__qualname__} takes "
+            f"**kwargs, so {', '.join(map(repr, unknown))} cannot be checked here (a misspelling "
+            "would only show when it is built)"
+        )
     if not has_kwargs:
         _check_keys(
             list(init_args),
@@ -282,22 +292,31 @@ def _validate_class_node(node: Mapping[str, Any], where: str, source: str) -> No
             f"{cls.__module__}.{cls.__qualname__}",
         )
     for k, v in init_args.items():
-        _validate_value(v, f"{where}.init_args.{k}", source)
+        _validate_value(v, f"{where}.init_args.{k}", source, notes)
 
 
-def _validate_value(v: Any, where: str, source: str) -> None:
+def _validate_value(v: Any, where: str, source: str, notes: list[str] | None = None) -> None:
     if isinstance(v, dict) and "class_path" in v:
-        _validate_class_node(v, where, source)
+        _validate_class_node(v, where, source, notes)
     elif isinstance(v, list):
         for i, item in enumerate(v):
-            _validate_value(item, f"{where}[{i}]", source)
+            _validate_value(item, f"{where}[{i}]", source, notes)
 
 
-def validate_recipe(config: Mapping[str, Any], source: str = "recipe") -> None:
+def validate_recipe(
+    config: Mapping[str, Any], source: str = "recipe", notes: list[str] | None = None
+) -> None:
     """Check keys and class paths of a (merged) recipe against the constructors' signatures.
 
     This is the fast first pass behind the CLI's one-line errors; LightningCLI then checks
     the types.
+
+    Args:
+        config: the recipe.
+        source: its name, for messages.
+        notes: when given, receives one line per component whose constructor takes
+            ``**kwargs`` and is given ``dict_kwargs`` keys its signature does not name (they
+            cannot be checked before it is built).
 
     Raises:
         RecipeError: one line naming the source, the dotted key and the valid keys.
@@ -314,7 +333,7 @@ def validate_recipe(config: Mapping[str, Any], source: str = "recipe") -> None:
     for key in ("model", "data", "optimizer", "lr_scheduler"):
         node = config.get(key)
         if isinstance(node, dict) and "class_path" in node:
-            _validate_class_node(node, key, source)
+            _validate_class_node(node, key, source, notes)
         elif isinstance(node, dict) and key in ("model", "data"):
             raise RecipeError(
                 f"{source}: '{key}' needs a class_path (a registry short name or an import path)"

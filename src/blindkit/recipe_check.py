@@ -21,7 +21,8 @@ the dotted key.
 
 Example:
     >>> from blindkit.recipe_check import check_recipe
-    >>> check_recipe(["experiments/tiny_blind"])
+    >>> check_recipe(["experiments/tiny_blind"])  # notes: what could not be checked
+    []
 """
 
 from __future__ import annotations
@@ -259,11 +260,14 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
             )
 
 
-def check_recipe(recipes: Sequence[str | Path]) -> None:
+def check_recipe(recipes: Sequence[str | Path]) -> list[str]:
     """Check recipes merged in order (as ``--config A --config B``), without training.
 
     Args:
         recipes: recipe files or shipped recipe names.
+
+    Returns:
+        notes: what could not be checked (keys given to a ``**kwargs`` constructor).
 
     Raises:
         RecipeError: the first problem, one line naming the recipe and the key.
@@ -272,7 +276,8 @@ def check_recipe(recipes: Sequence[str | Path]) -> None:
     merged: dict[str, Any] = {}
     for r in recipes:
         merged = merge(merged, load_recipe(r))
-    validate_recipe(merged, source=source)
+    notes: list[str] = []
+    validate_recipe(merged, source=source, notes=notes)
     seed = merged.get("seed_everything")
     if seed is not None and not isinstance(seed, (bool, int)):
         raise RecipeError(f"{source}: seed_everything: expected an int or a bool, got {seed!r}")
@@ -288,3 +293,4 @@ def check_recipe(recipes: Sequence[str | Path]) -> None:
         raise RecipeError(f"{source}: {exc}") from None
     _check_paths(merged, source)
     _check_class_names(merged, source)
+    return notes

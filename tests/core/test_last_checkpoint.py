@@ -78,7 +78,9 @@ def _trainer(root: Path, **kw) -> pl.Trainer:
 
 def _task() -> tuple[BlindTask, SyntheticShapesDataModule]:
     net = VQVAE2(channels=16, res_channels=8, res_blocks=1, embed_dim=8, num_codes=16)
-    return BlindTask(net), SyntheticShapesDataModule(size=32, train_length=64, val_length=8, batch_size=8)
+    return BlindTask(net), SyntheticShapesDataModule(
+        size=32, train_length=64, val_length=8, batch_size=8
+    )
 
 
 def test_ctrl_c_saves_the_step_it_stopped_at(tmp_path):

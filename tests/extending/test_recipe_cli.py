@@ -9,6 +9,7 @@ import yaml
 from extending_helpers import REPO, write_coco
 
 from blindkit.cli import main
+from blindkit.data.source import Source
 from blindkit.recipe import RecipeError, find_recipe, load_recipe
 
 
@@ -147,3 +148,33 @@ def test_compose_relative_paths_and_cycles(tmp_path: Path) -> None:
     with pytest.raises(RecipeError, match="compose: must be a list"):
         load_recipe(tmp_path / "c.yaml")
     assert find_recipe("coco_vehicles_blind").name == "coco_vehicles_blind.yaml"
+
+
+class KwargsSource(Source):
+    """A source whose constructor takes ``**kwargs`` (its keys cannot be checked)."""
+
+    def __init__(self, root: str = ".", **kwargs: object) -> None:
+        super().__init__("kw")
+
+    def scan(self, class_set, bad):  # pragma: no cover - never scanned here
+        raise NotImplementedError
+
+
+def test_validate_notes_keys_a_kwargs_constructor_cannot_check(tmp_path, capsys) -> None:
+    from blindkit.registry import REGISTRY
+
+    REGISTRY.register("overlay_source", "kwargs-test-source")(KwargsSource)
+    try:
+        path = tmp_path / "kw.yaml"
+        path.write_text(
+            "blindkit_recipe: 1\n"
+            "data:\n  class_path: blind-pairs\n  init_args:\n"
+            "    sources: [{class_path: kwargs-test-source, dict_kwargs: {roott: x}}]\n"
+            "    class_set: {class_path: car}\n"
+        )
+        assert main(["recipe", "validate", str(path)]) == 0
+        err = capsys.readouterr().err
+        assert "takes **kwargs, so 'roott' cannot be checked" in err
+        assert "data.init_args.sources[0].dict_kwargs" in err
+    finally:
+        REGISTRY.unregister("overlay_source", "kwargs-test-source")

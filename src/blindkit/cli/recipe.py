@@ -82,11 +82,13 @@ def _validate(files: Sequence[str], combine: bool) -> int:
     failed = 0
     for group in groups:
         try:
-            check_recipe(group)
+            notes = check_recipe(group)
         except RecipeError as exc:
             failed += 1
             print(f"blindkit: error: {exc}", file=sys.stderr)
             continue
+        for note in notes:
+            print(f"blindkit: note: {note}", file=sys.stderr)
         print(f"ok: {' + '.join(group)}")
     return 2 if failed else 0
 

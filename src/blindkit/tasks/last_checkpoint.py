@@ -76,5 +76,6 @@ def ensure_last_checkpoint(trainer: pl.Trainer) -> None:
         return
     if not cb.save_last:
         cb.save_last = True
-    if not any(isinstance(c, SaveLastOnStop) for c in trainer.callbacks):
-        trainer.callbacks.append(SaveLastOnStop())
+    callbacks: list[Callback] = trainer.callbacks  # type: ignore[attr-defined]
+    if not any(isinstance(c, SaveLastOnStop) for c in callbacks):
+        callbacks.append(SaveLastOnStop())
