@@ -269,3 +269,31 @@ def test_recipe_validates_and_runs_two_steps(
     cli = BlindkitCLI(args=["--config", str(path)], run=False, save_config_callback=None)
     cli.trainer.fit(cli.model, cli.datamodule)
     assert cli.trainer.global_step == 2
+
+
+def test_a_downstream_head_is_scored_with_blindkit_test(
+    tmp_path: Path,
+    carpark_root: Path,
+    encoder_ckpt: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """docs/downstream.md: fit a pose head, then `blindkit test --ckpt_path …/last.ckpt`."""
+    from blindkit.cli import main
+
+    config = _complete(load_recipe("experiments/carpark_pose"))
+    tiny = Tinifier(tmp_path, carpark_root, encoder_ckpt)
+    tiny.data(config["data"])
+    tiny.model(config["model"])
+    tiny.trainer(config["trainer"])
+    config["trainer"].pop("enable_checkpointing", None)  # this run keeps its checkpoint
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump({"blindkit_recipe": 1, **config}, sort_keys=False))
+    monkeypatch.chdir(tmp_path)
+    root = tmp_path / "run"
+    assert main(["fit", "--config", str(path), "--trainer.default_root_dir", str(root)]) == 0
+    (last,) = root.rglob("last.ckpt")
+    capsys.readouterr()
+    assert main(["test", "--config", str(path), "--ckpt_path", str(last)]) == 0
+    out = capsys.readouterr().out
+    assert "test/median_t" in out or "test/loss" in out, out

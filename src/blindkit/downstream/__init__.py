@@ -1,7 +1,7 @@
 """Downstream tasks on frozen (blind) encoders: pose regression and the PoseNet baseline.
 
 Subclass :class:`DownstreamTask` and register it (``@register("downstream_task", name)``)
-to add your own task; see ``docs/localisation.md``.
+to add your own task; see ``docs/extending.md`` (a task and its datamodule).
 """
 
 from blindkit.downstream.base import DownstreamTask, load_encoder, probe_channels
@@ -10,6 +10,7 @@ from blindkit.downstream.data import (
     PoseDataError,
     PoseDataModule,
     PoseFrames,
+    encode_dataset,
     read_poses,
 )
 from blindkit.downstream.heads import PoseHead, ResNetBackbone
@@ -31,6 +32,7 @@ __all__ = [
     "PoseNetTask",
     "PoseRegressionTask",
     "ResNetBackbone",
+    "encode_dataset",
     "load_encoder",
     "median",
     "plot_trajectories",

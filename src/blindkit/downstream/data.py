@@ -20,7 +20,14 @@ from blindkit.data.errors import DataError
 from blindkit.data.io import read_image
 from blindkit.registry import register
 
-__all__ = ["LatentFrames", "PoseDataError", "PoseDataModule", "PoseFrames", "read_poses"]
+__all__ = [
+    "LatentFrames",
+    "PoseDataError",
+    "PoseDataModule",
+    "PoseFrames",
+    "encode_dataset",
+    "read_poses",
+]
 
 HEADER = ["frame", "floor", "x", "y", "z", "qw", "qx", "qy", "qz"]
 
