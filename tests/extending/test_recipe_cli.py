@@ -178,3 +178,43 @@ def test_validate_notes_keys_a_kwargs_constructor_cannot_check(tmp_path, capsys)
         assert "data.init_args.sources[0].dict_kwargs" in err
     finally:
         REGISTRY.unregister("overlay_source", "kwargs-test-source")
+
+
+def test_validate_checks_class_names_of_plugin_sources(tmp_path) -> None:
+    """A plugin source lists its classes (Source.list_categories): a misspelt class set fails
+    at validate, naming what the source offers, not mid-setup."""
+    import cv2
+    import numpy as np
+
+    from blindkit.recipe_check import check_recipe
+
+    (tmp_path / "bg").mkdir()
+    cv2.imwrite(str(tmp_path / "bg" / "a.png"), np.zeros((16, 16, 3), np.uint8))
+
+    def recipe(names: list[str]) -> Path:
+        path = tmp_path / "occ.yaml"
+        path.write_text(
+            yaml.safe_dump(
+                {
+                    "blindkit_recipe": 1,
+                    "data": {
+                        "class_path": "blind-pairs",
+                        "init_args": {
+                            "sources": [
+                                {"class_path": "procedural-occluders", "init_args": {"count": 4}},
+                                {
+                                    "class_path": "image-folder",
+                                    "init_args": {"root": str(tmp_path / "bg")},
+                                },
+                            ],
+                            "class_set": {"class_path": "classes", "init_args": {"names": names}},
+                        },
+                    },
+                }
+            )
+        )
+        return path
+
+    check_recipe([recipe(["occluder"])])
+    with pytest.raises(RecipeError, match=r"'occludr' is not a category .*occluders: occluder"):
+        check_recipe([recipe(["occludr"])])

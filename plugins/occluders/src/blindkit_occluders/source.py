@@ -144,6 +144,10 @@ class ProceduralOccluders(Source):
         self.textures, self.brightness = textures, brightness
         self.class_name, self.seed = class_name, seed
 
+    def list_categories(self) -> list[str]:
+        """The one class this source makes (``class_name``), for ``blindkit recipe validate``."""
+        return [self.class_name]
+
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
         if class_set is None:
             raise DataError(f"{self.name}: ProceduralOccluders needs a class set")

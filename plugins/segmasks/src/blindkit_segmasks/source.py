@@ -120,6 +120,10 @@ class SegmenterMasks(Source):
         return np.unpackbits(bits, count=h * w).reshape(h, w).astype(bool)
 
     # ------------------------------------------------------------------ Source
+    def list_categories(self) -> list[str]:
+        """The one class this source makes (``class_name``), for ``blindkit recipe validate``."""
+        return [self.class_name]
+
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
         if class_set is None:
             raise DataError(f"{self.name}: SegmenterMasks needs a class set")
