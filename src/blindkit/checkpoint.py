@@ -214,12 +214,18 @@ def _check_weights(state: dict[str, Any], config: dict[str, Any], path: Path) ->
                 f"{path}: state_dict entry {name!r} is a {type(value).__name__}, not a tensor"
             )
     with torch.device("meta"):  # sizes only: no memory, whatever the saved sizes say
-        shapes = {k: tuple(v.shape) for k, v in VQVAE2(**config).state_dict().items()}
+        own = VQVAE2(**config).state_dict()
+    shapes = {k: tuple(v.shape) for k, v in own.items()}
     parts = weight_mismatch(shapes, {k: tuple(v.shape) for k, v in state.items()})
     if parts:
         raise CheckpointError(
             f"{path}: the weights do not fit its network sizes ({'; '.join(parts)})"
         )
+    for name, value in state.items():
+        if own[name].is_floating_point() and not value.is_floating_point():
+            raise CheckpointError(
+                f"{path}: weight {name!r} is {value.dtype}, not a floating-point tensor"
+            )
     for name, value in state.items():
         if value.is_floating_point() and not bool(torch.isfinite(value).all()):
             kind = "NaN" if bool(torch.isnan(value).any()) else "infinite"
