@@ -308,7 +308,13 @@ class OverlaySet(Dataset[OverlaySetItem]):
         ]
         for s in self.samples:
             for key in ("clean", "overlay", "mask"):
-                if not (path / s[key]).is_file():
+                rel = Path(s[key])
+                if rel.is_absolute() or ".." in rel.parts:
+                    raise OverlaySetError(
+                        f"{path / MANIFEST}: sample {s['id']} names {s[key]!r}, outside the set "
+                        "folder (paths are relative to it, without '..')"
+                    )
+                if not (path / rel).is_file():
                     raise OverlaySetError(
                         f"{path / MANIFEST}: sample {s['id']} names {s[key]!r}, which does not exist"
                     )
