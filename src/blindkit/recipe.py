@@ -14,7 +14,7 @@ top, exactly as ``--config A --config B --config recipe`` would (later ones win)
     model:
       init_args: {omega: 2.0}
 
-YAML is read only with ``yaml.safe_load``.
+YAML is read only with ``yaml.SafeLoader`` (a key given twice in one mapping is refused).
 """
 
 from __future__ import annotations
@@ -116,13 +116,13 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
     """
     path = find_recipe(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_RecipeLoader)
     except UnicodeDecodeError as exc:
         raise RecipeError(
             f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
         ) from None
     except yaml.YAMLError as exc:
-        raise RecipeError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+        raise RecipeError(f"{path}: not valid YAML: {_yaml_reason(exc)}") from None
     if data is None:
         raise RecipeError(f"{path}: the recipe is empty (it needs at least '{VERSION_KEY}: 1')")
     if not isinstance(data, dict):
@@ -156,6 +156,44 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
             raise RecipeError(f"{path}: {COMPOSE_KEY}: recipes include each other: {cycle}")
         base = merge(base, load_recipe(found, chain))
     return merge(base, resolve_short_names(data))
+
+
+class _RecipeLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping.
+
+    Plain YAML keeps the last value, silently dropping the first.
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: dict[Any, Any] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                hash(key)
+            except TypeError:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} is not a string; quote it", key_node.start_mark
+                ) from None
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None,
+                    None,
+                    f"key {key!r} is given twice in one mapping (first on line "
+                    f"{seen[key].line + 1}); keep one",
+                    key_node.start_mark,
+                )
+            seen[key] = key_node.start_mark
+        return super().construct_mapping(node, deep=deep)
+
+
+def _yaml_reason(exc: yaml.YAMLError) -> str:
+    """``line L, column C: PROBLEM`` of a YAML error (its first line is often only context)."""
+    problem = getattr(exc, "problem", None)
+    mark = getattr(exc, "problem_mark", None)
+    if problem:
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        return f"{where}{problem}"
+    return str(exc).splitlines()[0] if str(exc).strip() else type(exc).__name__
 
 
 #: Nodes a recipe may hold once its YAML aliases are expanded: a few hundred is usual; a
@@ -281,8 +319,35 @@ def _validate_class_node(node: Mapping[str, Any], where: str, source: str) -> No
             source,
             f"{cls.__module__}.{cls.__qualname__}",
         )
+    _check_ranges(cls, init_args, f"{where}.init_args", source)
     for k, v in init_args.items():
         _validate_value(v, f"{where}.init_args.{k}", source)
+
+
+#: Init arguments checked by range wherever they appear (before anything is built):
+#: name -> the lowest value allowed.
+LOWEST: dict[str, float] = {
+    "batch_size": 1,
+    "num_workers": 0,
+    "omega": 0.0,
+    "gamma_q": 0.0,
+    "gamma_o": 0.0,
+}
+
+
+def _check_ranges(cls: Any, init_args: Mapping[str, Any], where: str, source: str) -> None:
+    from blindkit.checkpoint import CheckpointError, check_net_config
+    from blindkit.models.vqvae2 import VQVAE2
+
+    if cls is VQVAE2:  # the same checks as a checkpoint's network sizes
+        try:
+            check_net_config(dict(init_args), source, where)
+        except CheckpointError as exc:
+            raise RecipeError(str(exc)) from None
+    for key, low in LOWEST.items():
+        value = init_args.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and value < low:
+            raise RecipeError(f"{source}: {where}.{key}: must be at least {low:g}, got {value!r}")
 
 
 def _validate_value(v: Any, where: str, source: str) -> None:

@@ -74,8 +74,21 @@ def _parse_with_cli(config: Mapping[str, Any]) -> None:
     from blindkit.cli.lightning import BlindkitCLI
 
     class _ParseOnly(BlindkitCLI):
-        def instantiate_classes(self) -> None:  # types checked by parsing; build nothing
-            return None
+        def instantiate_classes(self) -> None:
+            """Build the components on the meta device.
+
+            Constructors check their arguments (sizes, ranges) as ``fit`` would, without
+            memory for weights.
+            """
+            import torch
+
+            from blindkit.cli.messages import build_error
+
+            try:
+                with torch.device("meta"):
+                    self.parser.instantiate_classes(self.config)
+            except Exception as exc:
+                raise RecipeError(build_error(exc)) from None
 
     saved = sys.argv
     with tempfile.TemporaryDirectory() as tmp:

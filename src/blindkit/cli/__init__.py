@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from blindkit.cli import messages
 from blindkit.cli.experiment import EXPERIMENTS
 from blindkit.registry import load_plugins
 
@@ -66,6 +67,7 @@ def _usage() -> str:
         "options:",
         "  --plugins PATH  import a local plugin file or package first (repeatable); also",
         "                  read from BLINDKIT_PLUGINS. Installed entry points load by themselves.",
+        "  --verbose       on an error, also print the errors behind its one line (tracebacks)",
     ]
     return "\n".join(lines)
 
@@ -95,8 +97,31 @@ def _split_plugins(argv: list[str]) -> tuple[list[str], list[str]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``blindkit`` command line; returns the exit status."""
+    """Run the ``blindkit`` command line; returns the exit status.
+
+    Every error is one ``error:`` line on stderr and exit status 2; ``--verbose`` (anywhere
+    on the line, or ``BLINDKIT_VERBOSE=1``) prints the errors behind it, tracebacks included.
+    """
     args = list(sys.argv[1:] if argv is None else argv)
+    verbose = "--verbose" in args
+    args = [a for a in args if a != "--verbose"]
+    saved = messages.VERBOSE
+    messages.VERBOSE = saved or verbose
+    try:
+        return _run(args)
+    except KeyboardInterrupt:
+        print("blindkit: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # the last guard: a bug or an unforeseen input, still one line
+        messages.print_details(exc)
+        hint = "" if messages.VERBOSE else " (blindkit --verbose ... shows the traceback)"
+        print(f"blindkit: error: {messages.first_line(exc)}{hint}", file=sys.stderr)
+        return 2
+    finally:
+        messages.VERBOSE = saved
+
+
+def _run(args: list[str]) -> int:
     paths, args = _split_plugins(args)
     missing = [p for p in paths if not Path(p).expanduser().exists()]
     if missing:  # named on the command line: an error, not a warning to scroll past
@@ -119,7 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             BlindkitCLI(args=args)
         except SystemExit as exc:
-            return int(exc.code or 0)
+            return exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
         finally:
             sys.argv = saved
         return 0

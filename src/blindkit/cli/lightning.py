@@ -11,6 +11,7 @@ import yaml
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from blindkit.checkpoint import CheckpointError
+from blindkit.cli.messages import build_error, parser_line, report, split_key
 from blindkit.cli.resume import ResumeCheckpoint, check_weights, read_resume_checkpoint
 from blindkit.recipe import RecipeError, load_recipe, merge, validate_recipe
 from blindkit.registry import REGISTRY
@@ -21,11 +22,15 @@ _CONFIG_FLAGS = ("--config", "-c")
 
 
 class CLIError(SystemExit):
-    """Exit with one line on stderr (status 2)."""
+    """Exit with one line on stderr (status 2); ``--verbose`` prints ``cause``'s chain first."""
 
-    def __init__(self, message: str) -> None:
-        print(f"blindkit: error: {message}", file=sys.stderr)
+    def __init__(self, message: str, cause: BaseException | None = None) -> None:
+        report("blindkit", message, cause)
         super().__init__(2)
+
+
+class _ParseFailure(Exception):
+    """A parser error, as one line; nested parsers' failures reach the top one as text."""
 
 
 def _flag_value(arg: str, flags: Sequence[str]) -> tuple[str, str] | None:
@@ -36,7 +41,15 @@ def _flag_value(arg: str, flags: Sequence[str]) -> tuple[str, str] | None:
 
 
 def preprocess_args(args: Sequence[str]) -> list[str]:
+    """The arguments of :func:`_preprocess` (recipes inlined, short names resolved)."""
+    return _preprocess(args)[0]
+
+
+def _preprocess(args: Sequence[str]) -> tuple[list[str], dict[str, Any], list[str]]:
     """Resolve recipe names and registry short names before LightningCLI parses.
+
+    Returns:
+        The arguments, the merged recipes and their names.
 
     ``--config NAME`` may name a shipped recipe; each recipe is read with ``safe_load``, its
     version checked, its short names resolved, its keys checked against the constructors,
@@ -76,7 +89,7 @@ def preprocess_args(args: Sequence[str]) -> list[str]:
             validate_recipe(merged, source=" + ".join(sources))
         except RecipeError as exc:
             raise CLIError(str(exc)) from None
-    return out
+    return out, merged, sources
 
 
 def _resolve_flag(arg: str, previous: str) -> str:
@@ -88,28 +101,22 @@ def _resolve_flag(arg: str, previous: str) -> str:
     return arg
 
 
-def _one_line(message: str) -> str:
-    """The most specific line of a jsonargparse error."""
-    lines = [ln.strip(" -") for ln in str(message).splitlines() if ln.strip()]
-    for pattern in (
-        "is not accepted",
-        "is not expected",
-        "Does not validate",
-        "Import path",
-        "does not exist",
-        "expected",
-        "Expected",
-    ):
-        for ln in lines:
-            if pattern in ln and "NoneType" not in ln:
-                key = lines[0].split('"')[1] if lines and lines[0].count('"') >= 2 else None
-                return f"{ln} (at {key})" if key and key not in ln else ln
-    return lines[0] if lines else "invalid arguments"
+#: The most specific line of a jsonargparse error (kept for :mod:`blindkit.recipe_check`).
+_one_line = parser_line
+
+
+def _has_key(config: dict[str, Any], key: str) -> bool:
+    node: Any = config
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return False
+        node = node[part]
+    return True
 
 
 class _Parser(LightningArgumentParser):
     def error(self, message: str, ex: Exception | None = None) -> Any:
-        raise CLIError(_one_line(message))
+        raise _ParseFailure(parser_line(message))
 
 
 class BlindkitCLI(LightningCLI):
@@ -126,6 +133,8 @@ class BlindkitCLI(LightningCLI):
     """
 
     _resume: ResumeCheckpoint | None = None
+    _sources: list[str]
+    _recipe: dict[str, Any]
 
     def __init__(self, args: Sequence[str] | None = None, **kwargs: Any) -> None:
         argv = list(sys.argv[1:] if args is None else args)
@@ -138,9 +147,46 @@ class BlindkitCLI(LightningCLI):
             subclass_mode_model=True,
             subclass_mode_data=True,
             auto_configure_optimizers=False,
-            args=preprocess_args(argv),
+            args=self._inline(argv),
             **kwargs,
         )
+
+    def _inline(self, argv: list[str]) -> list[str]:
+        args, self._recipe, self._sources = _preprocess(argv)
+        return args
+
+    def _where(self, key: str | None) -> str:
+        """``RECIPE: `` when ``key`` is set by the recipes (not on the command line)."""
+        recipe = getattr(self, "_recipe", {})
+        if key and self._sources and _has_key(recipe, key):
+            return " + ".join(self._sources) + ": "
+        return ""
+
+    def parse_arguments(self, parser: LightningArgumentParser, args: Any) -> None:
+        """Parse, turning a parser error into one line naming the recipe and the key.
+
+        Raises:
+            CLIError: the parser's error.
+        """
+        try:
+            super().parse_arguments(parser, args)
+        except _ParseFailure as exc:
+            message = str(exc).removeprefix('Parser key "config": ')
+            raise CLIError(self._where(split_key(message)[1]) + message, exc) from None
+
+    def instantiate_classes(self) -> None:
+        """Build the model, data and trainer; a constructor's error is one line naming it.
+
+        Raises:
+            CLIError: the class that failed and the first line of its error.
+        """
+        try:
+            super().instantiate_classes()
+        except (SystemExit, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            where = " + ".join(self._sources) + ": " if self._sources else ""
+            raise CLIError(where + build_error(exc), exc) from None
 
     def _parse_ckpt_path(self) -> None:
         """Check ``--ckpt_path`` instead of parsing its hyper-parameters into the model.
@@ -158,7 +204,8 @@ class BlindkitCLI(LightningCLI):
         try:
             self._resume = read_resume_checkpoint(str(ckpt_path), config.get("model"))
         except CheckpointError as exc:
-            raise CLIError(str(exc)) from None
+            where = self._where("ckpt_path")
+            raise CLIError(f"{where}ckpt_path: {exc}" if where else str(exc), exc) from None
 
     def after_instantiate_classes(self) -> None:
         """Refuse a ``--ckpt_path`` whose weights do not fit the model the recipe built.
