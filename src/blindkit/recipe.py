@@ -30,10 +30,12 @@ from typing import Any
 import yaml
 
 from blindkit.registry import REGISTRY
+from blindkit.trust import import_refusal, looks_importable
 
 __all__ = [
     "RECIPE_VERSION",
     "RecipeError",
+    "check_imports",
     "find_recipe",
     "list_recipes",
     "load_recipe",
@@ -113,6 +115,10 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
 
     Returns:
         The config dict without the version and ``compose`` keys.
+
+    Raises:
+        RecipeError: one line naming the file and the key; also for an import path that
+            :mod:`blindkit.trust` does not allow.
     """
     path = find_recipe(name_or_path)
     try:
@@ -135,6 +141,7 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
             f"{RECIPE_VERSION}"
         )
     parts = data.pop(COMPOSE_KEY, None)
+    check_imports(data, str(path))  # every reader of recipes: nothing unallowed is imported
     if parts is None:
         return resolve_short_names(data)
     if isinstance(parts, str):
@@ -268,6 +275,9 @@ def _import(path: str) -> Any:
 
 def _resolve_class(class_path: str, where: str, source: str) -> Any:
     path = REGISTRY.resolve_class_path(class_path)
+    refusal = import_refusal(path)
+    if refusal is not None:  # before anything is imported
+        raise RecipeError(f"{source}: {where}.class_path: {refusal}")
     try:
         return _import(path)
     except (ImportError, AttributeError):
@@ -369,6 +379,7 @@ def validate_recipe(config: Mapping[str, Any], source: str = "recipe") -> None:
     """
     import lightning.pytorch as pl
 
+    check_imports(config, source)
     _check_keys(list(config), [*TOP_LEVEL_KEYS], "", source, "a recipe")
     trainer = config.get("trainer") or {}
     if isinstance(trainer, dict):
@@ -384,6 +395,38 @@ def validate_recipe(config: Mapping[str, Any], source: str = "recipe") -> None:
             raise RecipeError(
                 f"{source}: '{key}' needs a class_path (a registry short name or an import path)"
             )
+
+
+def check_imports(node: Any, source: str, where: str = "", _seen: set[int] | None = None) -> None:
+    """Refuse, before any import, a ``class_path`` or import-path value the user did not allow.
+
+    See :mod:`blindkit.trust`: registered components, ``blindkit``, ``torch``, ``lightning``
+    and plugin packages pass; anything else needs ``--plugins`` or ``--allow-import``.
+
+    Raises:
+        RecipeError: names the key and the module.
+    """
+    seen = set() if _seen is None else _seen
+    if id(node) in seen:  # a node shared through YAML aliases: checked once
+        return
+    seen.add(id(node))
+    if isinstance(node, Mapping):
+        for k, v in node.items():
+            key = f"{where}.{k}" if where else str(k)
+            if isinstance(v, str) and (k == "class_path" or looks_importable(v)):
+                refusal = import_refusal(REGISTRY.resolve_class_path(v))
+                if refusal is not None:
+                    raise RecipeError(f"{source}: {key}: {refusal}")
+            else:
+                check_imports(v, source, key, seen)
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            if isinstance(v, str) and looks_importable(v):
+                refusal = import_refusal(v)
+                if refusal is not None:
+                    raise RecipeError(f"{source}: {where}[{i}]: {refusal}")
+            else:
+                check_imports(v, source, f"{where}[{i}]", seen)
 
 
 def merge(a: dict[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:

@@ -273,11 +273,14 @@ def _guarded(name: str, source: str, load: Callable[[], Any], strict: bool) -> P
             and getattr(obj, "__blindkit_setup__", False)
         ):
             obj()
-    except (Exception, SystemExit) as exc:  # a broken plugin must not hide the others
+    except BaseException as exc:  # a broken plugin must not hide the others
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C while importing: stop
+            raise
         if isinstance(exc, SystemExit):  # a plugin must not end blindkit without a word
             msg = f"it called sys.exit({exc.code!r}) while being imported"
         else:
-            msg = f"{type(exc).__name__}: {exc}"
+            text = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "")
+            msg = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
         if strict:
             raise PluginError(f"plugin {name!r} from {source} failed to import: {msg}") from exc
         tb = traceback.extract_tb(exc.__traceback__)

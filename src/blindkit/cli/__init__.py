@@ -10,17 +10,20 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from blindkit.cli import messages
 from blindkit.cli.experiment import EXPERIMENTS
-from blindkit.registry import load_plugins
+from blindkit.registry import PLUGIN_PATH_ENV, PluginError, load_plugins
+from blindkit.trust import allow_import
 
 __all__ = ["COMMANDS", "main"]
 
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
+_NO_GROUP = "blindkit.no-entry-points"  # loads only the paths given
 
 #: name -> (``module:function`` taking the remaining argv and returning an exit code, help).
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -45,7 +48,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 def _usage() -> str:
     lines = [
-        "usage: blindkit [--plugins PATH ...] COMMAND [ARGS]",
+        "usage: blindkit [--plugins PATH ...] [--allow-import MODULE ...] COMMAND [ARGS]",
         "",
         "Neural Blindness: train encoders that cannot represent chosen object classes.",
         "",
@@ -67,6 +70,8 @@ def _usage() -> str:
         "options:",
         "  --plugins PATH  import a local plugin file or package first (repeatable); also",
         "                  read from BLINDKIT_PLUGINS. Installed entry points load by themselves.",
+        "  --allow-import MODULE  let recipes import MODULE (repeatable); by default only",
+        "                  registered components, blindkit.*, torch.*, lightning.* and plugins",
         "  --verbose       on an error, also print the errors behind its one line (tracebacks)",
     ]
     return "\n".join(lines)
@@ -79,21 +84,26 @@ def _available(target: str) -> bool:
         return False
 
 
-def _split_plugins(argv: list[str]) -> tuple[list[str], list[str]]:
-    paths: list[str] = []
+def _split_option(argv: list[str], option: str) -> tuple[list[str], list[str]]:
+    """The values of a repeatable top-level ``option``, and the other arguments."""
+    values: list[str] = []
     rest: list[str] = []
     i = 0
     while i < len(argv):
-        if argv[i] == "--plugins" and i + 1 < len(argv):
-            paths.append(argv[i + 1])
+        if argv[i] == option and i + 1 < len(argv):
+            values.append(argv[i + 1])
             i += 2
             continue
-        if argv[i].startswith("--plugins="):
-            paths.append(argv[i].split("=", 1)[1])
+        if argv[i].startswith(option + "="):
+            values.append(argv[i].split("=", 1)[1])
         else:
             rest.append(argv[i])
         i += 1
-    return paths, rest
+    return values, rest
+
+
+def _split_plugins(argv: list[str]) -> tuple[list[str], list[str]]:
+    return _split_option(argv, "--plugins")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -123,11 +133,22 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: list[str]) -> int:
     paths, args = _split_plugins(args)
+    allowed, args = _split_option(args, "--allow-import")
+    for module in allowed:
+        allow_import(module)
     missing = [p for p in paths if not Path(p).expanduser().exists()]
     if missing:  # named on the command line: an error, not a warning to scroll past
         print(f"blindkit: error: --plugins {missing[0]}: no such file or folder", file=sys.stderr)
         return 2
-    load_plugins(paths)
+    load_plugins(use_env=True)  # entry points and BLINDKIT_PLUGINS: a failure is a warning
+    if paths:  # named on the command line: a failure is an error
+        try:
+            load_plugins(paths, entry_point_group=_NO_GROUP, use_env=False, strict=True)
+        except PluginError as exc:
+            return messages.report("blindkit", f"--plugins: {exc}", exc)
+    env = [p for p in os.environ.get(PLUGIN_PATH_ENV, "").split(os.pathsep) if p]
+    for p in (*paths, *env):  # the user named these: recipes may import from them
+        allow_import(Path(p).expanduser().resolve().stem)
     if not args or args[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0

@@ -15,6 +15,7 @@ from blindkit.cli.messages import build_error, parser_line, report, split_key
 from blindkit.cli.resume import ResumeCheckpoint, check_weights, read_resume_checkpoint
 from blindkit.recipe import RecipeError, load_recipe, merge, validate_recipe
 from blindkit.registry import REGISTRY
+from blindkit.trust import import_refusal, looks_importable
 
 __all__ = ["BlindkitCLI", "preprocess_args"]
 
@@ -92,7 +93,25 @@ def _preprocess(args: Sequence[str]) -> tuple[list[str], dict[str, Any], list[st
     return out, merged, sources
 
 
+def _check_flag_import(arg: str, previous: str) -> None:
+    """Refuse an import path given on the command line that the user did not allow."""
+    if arg.startswith("--") and "=" in arg:
+        flag, _, value = arg.partition("=")
+    elif previous.startswith("--") and not arg.startswith("-"):
+        flag, value = previous, arg
+    else:
+        return
+    if flag in _CONFIG_FLAGS or flag == "--ckpt_path":
+        return
+    path = REGISTRY.resolve_class_path(value)
+    if flag.endswith("class_path") or flag in ("--model", "--data") or looks_importable(path):
+        refusal = import_refusal(path)
+        if refusal is not None:
+            raise CLIError(f"{flag}: {refusal}")
+
+
 def _resolve_flag(arg: str, previous: str) -> str:
+    _check_flag_import(arg, previous)
     for flag in ("--model", "--data", "--model.class_path", "--data.class_path"):
         if arg.startswith(flag + "="):
             return f"{flag}={REGISTRY.resolve_class_path(arg[len(flag) + 1 :])}"
