@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
+from pathlib import Path
 
+from blindkit.cli.messages import report
 from blindkit.cli.options import OneLineParser, device, float_above, int_in_range, output_folder
+from blindkit.outputs import existing_outputs
 
 __all__ = ["build_parser", "main"]
 
@@ -46,8 +48,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--grid-images", type=int_in_range(0), default=6, help="rows of each class grid (6)"
     )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace the results of an earlier run in OUT (refused otherwise)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
+
+
+#: The files ``evaluate`` writes into ``--out``.
+OUTPUTS = ("metrics.json", "report.md", "grid_*.png")
 
 
 def _db(value: float | None) -> str:
@@ -61,6 +72,19 @@ def main(argv: Sequence[str]) -> int:
     from blindkit.data.errors import DataError
     from blindkit.evaluation import EvaluationError, evaluate
 
+    inputs = [args.ckpt, args.baseline_ckpt, args.overlay_set, args.config]
+    out = Path(args.out).resolve()
+    for given in filter(None, inputs):
+        source = Path(given).resolve()
+        if source == out:
+            return report("blindkit evaluate", f"--out {args.out} is the input {given}")
+    existing = existing_outputs(args.out, OUTPUTS)
+    if existing and not args.overwrite:  # before any work
+        return report(
+            "blindkit evaluate",
+            f"--out {args.out} already holds results ({existing[0].name}); choose a new folder "
+            "or pass --overwrite",
+        )
     try:
         metrics = evaluate(
             args.ckpt,
@@ -78,8 +102,9 @@ def main(argv: Sequence[str]) -> int:
             progress=not args.no_progress,
         )
     except (CheckpointError, EvaluationError, DataError) as exc:
-        print(f"blindkit evaluate: error: {exc}", file=sys.stderr)
-        return 2
+        return report("blindkit evaluate", exc)
+    except OSError as exc:
+        return report("blindkit evaluate", f"cannot write {args.out}: {exc}", exc)
     for name, c in metrics["classes"].items():
         s = c["summary"]
         probe = c["leakage"]["model"]["probe"]

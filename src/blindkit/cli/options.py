@@ -25,6 +25,7 @@ __all__ = [
     "OneLineParser",
     "device",
     "float_above",
+    "float_in_range",
     "int_in_range",
     "output_file",
     "output_folder",
@@ -65,6 +66,22 @@ def float_above(low: float) -> Callable[[str], float]:
             raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
         if not math.isfinite(value) or value <= low:
             raise argparse.ArgumentTypeError(f"must be a finite number above {low:g}, got {text}")
+        return value
+
+    return parse
+
+
+def float_in_range(low: float, high: float | None = None) -> Callable[[str], float]:
+    """An ``argparse`` type: a finite number in ``[low, high]`` (no upper bound when ``None``)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value) or value < low or (high is not None and value > high):
+            bound = f"between {low:g} and {high:g}" if high is not None else f"at least {low:g}"
+            raise argparse.ArgumentTypeError(f"must be a finite number {bound}, got {text}")
         return value
 
     return parse

@@ -22,6 +22,7 @@ import datetime as _dt
 import json
 import os
 import platform
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,7 @@ from blindkit.evaluation.sources import (
     recipe_sources,
 )
 from blindkit.models.vqvae2 import VQVAE2
+from blindkit.outputs import move_into, sibling
 
 __all__ = ["EvaluationError", "evaluate", "machine_description"]
 
@@ -286,9 +288,30 @@ def evaluate(
 def write_outputs(
     metrics: dict[str, Any], grids: dict[str, list[list[Tensor]]], out_dir: str | Path
 ) -> dict[str, Path]:
-    """Write ``metrics.json``, the per-class grids and ``report.md`` into ``out_dir``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    """Write ``metrics.json``, the per-class grids and ``report.md`` into ``out_dir``.
+
+    They are written into a sibling folder first and moved in when complete (replacing the
+    same files of an earlier run; other files are kept), so an interruption leaves the old
+    results intact.
+    """
+    target = Path(out_dir)
+    tmp = sibling(target, "writing")
+    try:
+        written = _write_outputs(metrics, grids, tmp)
+        move_into(tmp, target, [p.name for p in written.values()] + _grid_names(written, tmp))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {k: target / p.name for k, p in written.items()}
+
+
+def _grid_names(written: dict[str, Path], folder: Path) -> list[str]:
+    names = {p.name for p in written.values()}
+    return sorted(p.name for p in folder.glob("grid_*.png") if p.name not in names)
+
+
+def _write_outputs(
+    metrics: dict[str, Any], grids: dict[str, list[list[Tensor]]], out: Path
+) -> dict[str, Path]:
     paths = {"metrics": out / "metrics.json"}
     paths["metrics"].write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     grid_files: dict[str, Path] = {}

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import random
 import sys
 from collections.abc import Iterator, Sequence
@@ -33,6 +34,7 @@ from tqdm import tqdm
 
 from blindkit.data.overlay_set import write_overlay_set
 from blindkit.downstream.pose import matrix_from_ypr
+from blindkit.outputs import staged
 from blindkit.sim.carpark.camera import DEFAULT_RIG, camera_batch, find_camera, world_poses
 from blindkit.sim.carpark.cars import derive_seed
 from blindkit.sim.carpark.export import CocoWriter, preview_grid, write_poses_csv, write_rgb
@@ -107,7 +109,9 @@ def _update_manifest(out: Path, data: CarparkData, key: str, entry: dict[str, An
         doc["pretrain"] = entry
     else:
         doc["runs"][key] = entry
-    path.write_text(json.dumps(doc, indent=1))
+    tmp = path.with_name(f".{path.name}.writing")
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, path)  # never a half-written manifest
 
 
 def write_run(
@@ -145,6 +149,23 @@ def write_run(
             raise SimError(f"--only-floors {bad} out of range 0..{lay.floors - 1}")
         frames = frames[torch.isin(traj.level, torch.tensor(list(only_floors)))]
     renderer = CarparkRenderer(scene, device=data.device)
+    with staged(Path(out) / spec.name) as tmp:  # a stopped run leaves the old one intact
+        entry = _render_run(tmp, data, spec, cams_def, scene, renderer, traj, frames, progress)
+    _update_manifest(Path(out), data, spec.name, entry)
+    return entry
+
+
+def _render_run(
+    root: Path,
+    data: CarparkData,
+    spec: RunSpec,
+    cams_def: list[Any],
+    scene: Any,
+    renderer: CarparkRenderer,
+    traj: Any,
+    frames: torch.Tensor,
+    progress: bool,
+) -> dict[str, Any]:
     entry: dict[str, Any] = {
         "day": spec.day,
         "trial": spec.trial,
@@ -152,7 +173,7 @@ def write_run(
         "cameras": {},
     }
     for cam in cams_def:
-        folder = Path(out) / spec.name / cam.name
+        folder = root / cam.name
         (folder / "images").mkdir(parents=True, exist_ok=True)
         views = camera_batch(cam, traj.rotation, traj.position, traj.level, data.size).subset(
             frames
@@ -179,7 +200,6 @@ def write_run(
             "hfov_deg": cam.hfov_deg,
             "intrinsics": list(cam.intrinsics(data.size, data.size)),
         }
-    _update_manifest(Path(out), data, spec.name, entry)
     return entry
 
 
@@ -299,30 +319,77 @@ def _ints(text: str) -> list[int]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="blindkit data carpark", description=__doc__.split("\n")[0])
+    from blindkit.cli.options import (
+        OneLineParser,
+        device,
+        float_above,
+        float_in_range,
+        int_in_range,
+    )
+
+    p = OneLineParser(prog="blindkit data carpark", description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--size", type=int, default=128, help="image side in pixels (default 128)")
-    p.add_argument("--floors", type=int, default=6, help="storeys (default 6)")
+    p.add_argument(
+        "--size", type=int_in_range(8, 4096), default=128, help="image side in pixels (128)"
+    )
+    p.add_argument("--floors", type=int_in_range(1, 100), default=6, help="storeys (default 6)")
     p.add_argument("--runs", default="D1T1,D1T2,D2T1", help="comma-separated D<day>T<trial> runs")
     p.add_argument("--cameras", default="left,right,centre", help="rig cameras to render")
-    p.add_argument("--spacing", type=float, default=0.5, help="metres between frames")
+    p.add_argument("--spacing", type=float_above(0), default=0.5, help="metres between frames")
     p.add_argument("--only-floors", type=_ints, default=None, help="keep frames on these floors")
     p.add_argument("--seed", type=int, default=0, help="base seed")
-    p.add_argument("--occupancy", type=float, default=0.75, help="mean bay occupancy")
-    p.add_argument("--churn", type=float, default=0.1, help="fraction of cars changed per run")
-    p.add_argument("--floor-cues", action="store_true", help="colour-code the floors")
-    p.add_argument("--fog", type=float, default=0.0, help="fog density per metre")
     p.add_argument(
-        "--pretrain", type=int, default=0, metavar="N", help="also write N pretraining pairs"
+        "--occupancy", type=float_in_range(0, 1), default=0.75, help="mean bay occupancy"
     )
-    p.add_argument("--pretrain-days", type=int, default=4, help="days of the pretraining split")
+    p.add_argument(
+        "--churn", type=float_in_range(0, 1), default=0.1, help="fraction of cars changed per run"
+    )
+    p.add_argument("--floor-cues", action="store_true", help="colour-code the floors")
+    p.add_argument("--fog", type=float_in_range(0), default=0.0, help="fog density per metre")
+    p.add_argument(
+        "--pretrain",
+        type=int_in_range(0),
+        default=0,
+        metavar="N",
+        help="also write N pretraining pairs",
+    )
+    p.add_argument(
+        "--pretrain-days", type=int_in_range(1), default=4, help="days of the pretraining split"
+    )
     p.add_argument("--preview", action="store_true", help="write a preview picture")
     p.add_argument("--preview-out", type=Path, default=None, help="preview path (DIR/preview.png)")
-    p.add_argument("--batch", type=int, default=8, help="views per render call")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    p.add_argument("--device", default="cpu", help="render device (cpu, cuda)")
+    p.add_argument("--batch", type=int_in_range(1), default=8, help="views per render call")
+    p.add_argument("--threads", type=int_in_range(1), default=None, help="torch CPU threads")
+    p.add_argument("--device", type=device, default="cpu", help="render device (cpu, cuda)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace runs already in --out (refused otherwise)"
+    )
     return p
+
+
+def _check_out(args: argparse.Namespace, runs: Sequence[str]) -> None:
+    """Refuse, before any rendering, outputs that exist (unless ``--overwrite``)."""
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise SimError(f"--out {out} is a file, not a folder")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise SimError(f"--out {out} is under the file {parent}")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise SimError(f"--out {out}: the folder {parent} is not writable")
+            break
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
+        raise SimError(f"--out {out}: the folder is not writable")
+    targets = [out / r for r in runs] + ([out / "pretrain"] if args.pretrain else [])
+    if args.preview:
+        targets.append(args.preview_out or out / "preview.png")
+    existing = [t for t in targets if t.exists()]
+    if existing and not args.overwrite:
+        raise SimError(
+            f"{existing[0]} already exists; choose a new --out or pass --overwrite to replace it"
+        )
 
 
 def main(argv: Sequence[str]) -> int:
@@ -334,8 +401,7 @@ def main(argv: Sequence[str]) -> int:
         runs = [r.strip() for r in args.runs.split(",") if r.strip()]
         for r in runs:
             RunSpec.parse(r)
-        if args.size < 8 or args.floors < 1 or args.spacing <= 0 or args.batch < 1:
-            raise SimError("--size must be >= 8, --floors >= 1, --spacing > 0 and --batch >= 1")
+        _check_out(args, runs)
         data = CarparkData(
             size=args.size,
             floors=args.floors,
@@ -365,6 +431,9 @@ def main(argv: Sequence[str]) -> int:
             print(f"preview: {path}")
     except (SimError, ValueError) as exc:
         print(f"blindkit data carpark: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"blindkit data carpark: error: cannot write {args.out}: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {args.out}")
     return 0
