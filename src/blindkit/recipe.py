@@ -14,7 +14,7 @@ top, exactly as ``--config A --config B --config recipe`` would (later ones win)
     model:
       init_args: {omega: 2.0}
 
-YAML is read only with ``yaml.safe_load``.
+YAML is read only with ``yaml.SafeLoader`` (a key given twice in one mapping is refused).
 """
 
 from __future__ import annotations
@@ -29,11 +29,14 @@ from typing import Any
 
 import yaml
 
+from blindkit.recipe_yaml import RecipeError, RecipeLoader, check_structure, yaml_reason
 from blindkit.registry import REGISTRY
+from blindkit.trust import import_refusal, looks_importable
 
 __all__ = [
     "RECIPE_VERSION",
     "RecipeError",
+    "check_imports",
     "find_recipe",
     "list_recipes",
     "load_recipe",
@@ -54,10 +57,6 @@ TOP_LEVEL_KEYS = (
     "lr_scheduler",
     "return_predictions",
 )
-
-
-class RecipeError(ValueError):
-    """A recipe is malformed; the message is one line naming the file and the key."""
 
 
 def _recipe_root() -> Any:
@@ -113,21 +112,25 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
 
     Returns:
         The config dict without the version and ``compose`` keys.
+
+    Raises:
+        RecipeError: one line naming the file and the key; also for an import path that
+            :mod:`blindkit.trust` does not allow.
     """
     path = find_recipe(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=RecipeLoader)
     except UnicodeDecodeError as exc:
         raise RecipeError(
             f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
         ) from None
     except yaml.YAMLError as exc:
-        raise RecipeError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+        raise RecipeError(f"{path}: not valid YAML: {yaml_reason(exc)}") from None
     if data is None:
         raise RecipeError(f"{path}: the recipe is empty (it needs at least '{VERSION_KEY}: 1')")
     if not isinstance(data, dict):
         raise RecipeError(f"{path}: a recipe must be a mapping, got {type(data).__name__}")
-    _check_structure(data, path)
+    check_structure(data, path)
     version = data.pop(VERSION_KEY, RECIPE_VERSION)
     if type(version) is not int or version != RECIPE_VERSION:  # True == 1 in Python
         raise RecipeError(
@@ -135,6 +138,7 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
             f"{RECIPE_VERSION}"
         )
     parts = data.pop(COMPOSE_KEY, None)
+    check_imports(data, str(path))  # every reader of recipes: nothing unallowed is imported
     if parts is None:
         return resolve_short_names(data)
     if isinstance(parts, str):
@@ -156,42 +160,6 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
             raise RecipeError(f"{path}: {COMPOSE_KEY}: recipes include each other: {cycle}")
         base = merge(base, load_recipe(found, chain))
     return merge(base, resolve_short_names(data))
-
-
-#: Nodes a recipe may hold once its YAML aliases are expanded: a few hundred is usual; a
-#: "billion laughs" of nested aliases reaches millions in a few hundred bytes.
-MAX_EXPANDED_NODES = 100_000
-
-
-def _check_structure(data: dict[str, Any], path: Path) -> None:
-    """Refuse non-string keys and alias bombs, before anything walks the tree."""
-    sizes: dict[int, int] = {}
-
-    def size(node: Any, where: str) -> int:
-        key = id(node)
-        if key in sizes:  # a shared (aliased) node: counted again, walked once
-            return sizes[key]
-        sizes[key] = 1  # guards against a node that contains itself
-        total = 1
-        if isinstance(node, dict):
-            for k, v in node.items():
-                if not isinstance(k, str):
-                    raise RecipeError(
-                        f"{path}: key {k!r} under '{where or '(top)'}' is not a string "
-                        f"({type(k).__name__}); quote it"
-                    )
-                total += size(v, f"{where}.{k}" if where else k)
-        elif isinstance(node, list):
-            total += sum(size(v, f"{where}[{i}]") for i, v in enumerate(node))
-        sizes[key] = total
-        if total > MAX_EXPANDED_NODES:
-            raise RecipeError(
-                f"{path}: the recipe expands to more than {MAX_EXPANDED_NODES:,} values through "
-                "YAML aliases (&anchor / *alias); write the repeated parts out or use compose"
-            )
-        return total
-
-    size(data, "")
 
 
 def resolve_short_names(node: Any, _done: dict[int, Any] | None = None) -> Any:
@@ -230,6 +198,9 @@ def _import(path: str) -> Any:
 
 def _resolve_class(class_path: str, where: str, source: str) -> Any:
     path = REGISTRY.resolve_class_path(class_path)
+    refusal = import_refusal(path)
+    if refusal is not None:  # before anything is imported
+        raise RecipeError(f"{source}: {where}.class_path: {refusal}")
     try:
         return _import(path)
     except (ImportError, AttributeError):
@@ -291,8 +262,35 @@ def _validate_class_node(
             source,
             f"{cls.__module__}.{cls.__qualname__}",
         )
+    _check_ranges(cls, init_args, f"{where}.init_args", source)
     for k, v in init_args.items():
         _validate_value(v, f"{where}.init_args.{k}", source, notes)
+
+
+#: Init arguments checked by range wherever they appear (before anything is built):
+#: name -> the lowest value allowed.
+LOWEST: dict[str, float] = {
+    "batch_size": 1,
+    "num_workers": 0,
+    "omega": 0.0,
+    "gamma_q": 0.0,
+    "gamma_o": 0.0,
+}
+
+
+def _check_ranges(cls: Any, init_args: Mapping[str, Any], where: str, source: str) -> None:
+    from blindkit.checkpoint import CheckpointError, check_net_config
+    from blindkit.models.vqvae2 import VQVAE2
+
+    if cls is VQVAE2:  # the same checks as a checkpoint's network sizes
+        try:
+            check_net_config(dict(init_args), source, where)
+        except CheckpointError as exc:
+            raise RecipeError(str(exc)) from None
+    for key, low in LOWEST.items():
+        value = init_args.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and value < low:
+            raise RecipeError(f"{source}: {where}.{key}: must be at least {low:g}, got {value!r}")
 
 
 def _validate_value(v: Any, where: str, source: str, notes: list[str] | None = None) -> None:
@@ -323,6 +321,7 @@ def validate_recipe(
     """
     import lightning.pytorch as pl
 
+    check_imports(config, source)
     _check_keys(list(config), [*TOP_LEVEL_KEYS], "", source, "a recipe")
     trainer = config.get("trainer") or {}
     if isinstance(trainer, dict):
@@ -338,6 +337,38 @@ def validate_recipe(
             raise RecipeError(
                 f"{source}: '{key}' needs a class_path (a registry short name or an import path)"
             )
+
+
+def check_imports(node: Any, source: str, where: str = "", _seen: set[int] | None = None) -> None:
+    """Refuse, before any import, a ``class_path`` or import-path value the user did not allow.
+
+    See :mod:`blindkit.trust`: registered components, ``blindkit``, ``torch``, ``lightning``
+    and plugin packages pass; anything else needs ``--plugins`` or ``--allow-import``.
+
+    Raises:
+        RecipeError: names the key and the module.
+    """
+    seen = set() if _seen is None else _seen
+    if id(node) in seen:  # a node shared through YAML aliases: checked once
+        return
+    seen.add(id(node))
+    if isinstance(node, Mapping):
+        for k, v in node.items():
+            key = f"{where}.{k}" if where else str(k)
+            if isinstance(v, str) and (k == "class_path" or looks_importable(v)):
+                refusal = import_refusal(REGISTRY.resolve_class_path(v))
+                if refusal is not None:
+                    raise RecipeError(f"{source}: {key}: {refusal}")
+            else:
+                check_imports(v, source, key, seen)
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            if isinstance(v, str) and looks_importable(v):
+                refusal = import_refusal(v)
+                if refusal is not None:
+                    raise RecipeError(f"{source}: {where}[{i}]: {refusal}")
+            else:
+                check_imports(v, source, f"{where}[{i}]", seen)
 
 
 def merge(a: dict[str, Any], b: Mapping[str, Any]) -> dict[str, Any]:
