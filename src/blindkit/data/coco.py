@@ -8,6 +8,11 @@ decoded by pycocotools (polygons, uncompressed and compressed RLE).
 
 The JSON is validated as it is read: every problem is an :class:`AnnotationError` naming the
 file and the image or annotation id, or, under ``on_bad_sample="skip"``, a skipped entry.
+
+The scan reads the annotations alone (no image is decoded; files are only checked to exist) and
+keeps, for the loaders, just the class regions of Z_c' as compressed RLE in one buffer
+(:class:`~blindkit.data.coco_index.RleStore`), so full COCO (118k images, 860k instances)
+scans in well under a minute and a few hundred MB.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import json
 import math
 import os
 import warnings
+from array import array
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TypeGuard
@@ -26,6 +32,7 @@ from pycocotools import mask as mask_utils
 from torch import Tensor
 
 from blindkit.data.class_sets import ClassSet
+from blindkit.data.coco_index import PackedPolygons, RleStore, Row, parse_instances
 from blindkit.data.errors import AnnotationError, BadImageError, DataError, MaskError
 from blindkit.data.source import (
     BadSampleLog,
@@ -49,11 +56,18 @@ def load_coco_json(path: str | os.PathLike[str]) -> dict[str, Any]:
         AnnotationError: the file is missing, not JSON, or lacks ``images``/``annotations``/
             ``categories`` lists.
     """
+    return _load(path, pack=False)[0]
+
+
+def _load(path: str | os.PathLike[str], pack: bool) -> tuple[dict[str, Any], PackedPolygons | None]:
     p = Path(path)
     if not p.is_file():
         raise AnnotationError(f"{p}: annotation file not found")
     try:
-        data = json.loads(p.read_bytes())
+        raw = p.read_bytes()
+        text = raw.decode(json.detect_encoding(raw), "surrogatepass")  # as json.loads(bytes)
+        del raw
+        data, packed = parse_instances(text) if pack else (json.loads(text), None)
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise AnnotationError(f"{p}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
@@ -61,7 +75,7 @@ def load_coco_json(path: str | os.PathLike[str]) -> dict[str, Any]:
     for key in ("images", "annotations", "categories"):
         if not isinstance(data.get(key), list):
             raise AnnotationError(f"{p}: key {key!r} must be a list")
-    return data
+    return data, packed
 
 
 def _is_int(v: Any) -> TypeGuard[int]:
@@ -127,6 +141,7 @@ def segmentation_to_rle(seg: Any, height: int, width: int, where: str) -> Rle:
     return rle
 
 
+
 class _MissingImage(BadImageError):
     def __init__(self, message: str, ref: ImageRef) -> None:
         super().__init__(message)
@@ -138,6 +153,35 @@ def _decode(rle: Rle) -> Tensor:
         warnings.simplefilter("ignore", DeprecationWarning)
         arr = mask_utils.decode(rle)
     return torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))[None]
+
+
+_NO_SEGMENTATION = object()
+
+
+class _Annotations:
+    """The structurally valid annotations of a file, as parallel compact arrays.
+
+    ``pos`` is the position in the file (errors are reported in file order), ``image`` the
+    row of the image in the scan's image list, ``group`` the packed polygons (``-1``: the
+    segmentation as parsed is in ``raw``).
+    """
+
+    def __init__(self) -> None:
+        self.pos, self.image, self.group = array("q"), array("q"), array("q")
+        self.crowd = array("b")
+        self.ids: list[int] = []
+        self.cats: list[int] = []
+        self.raw: dict[int, Any] = {}
+
+    def add(self, pos: int, aid: int, row: int, cid: int, crowd: Any, group: int, seg: Any) -> None:
+        if group < 0:
+            self.raw[len(self.ids)] = seg
+        self.pos.append(pos)
+        self.image.append(row)
+        self.group.append(group)
+        self.crowd.append(bool(crowd))
+        self.ids.append(aid)
+        self.cats.append(cid)
 
 
 @register("overlay_source", "coco")
@@ -168,8 +212,11 @@ class CocoInstances(Source):
         self.annotation_file, self.image_dir = str(annotation_file), str(image_dir)
         self.min_area, self.min_visibility = float(min_area), float(min_visibility)
         self.categories: dict[int, str] = {}
-        self._class_rles: dict[str, list[Rle]] = {}  # image id -> class regions (crowd too)
-        self._object_rles: dict[str, Rle] = {}  # object id -> region
+        self._store = RleStore()  # class regions of Z_c' (crowd too), compressed RLE
+        self._nat_ids = np.zeros(0, np.int64)  # natural image ids, sorted
+        self._nat_range = np.zeros((0, 2), np.int64)  # their class regions in the store
+        self._obj_ids = np.zeros(0, np.int64)  # object (annotation) ids, sorted
+        self._obj_rle = np.zeros(0, np.int64)  # their region in the store
 
     # ------------------------------------------------------------------ parsing
     def _image(self, i: int, im: Any) -> ImageRef:
@@ -184,21 +231,22 @@ class CocoInstances(Source):
             raise AnnotationError(f"{file}: image id {iid} needs a 'file_name' string")
         if not (_is_int(h) and _is_int(w) and h > 0 and w > 0):
             raise AnnotationError(f"{file}: image id {iid} needs positive int height/width")
-        path = Path(self.image_dir) / fname
-        ref = ImageRef(Path(fname).as_posix(), str(path), str(iid), (int(h), int(w)))
-        if not path.is_file():
-            raise _MissingImage(f"{path}: file not found (image id {iid} in {file})", ref)
+        path = os.path.join(self.image_dir, fname)
+        ref = ImageRef(Path(fname).as_posix(), str(Path(path)), str(iid), (int(h), int(w)))
+        if not os.path.isfile(path):
+            raise _MissingImage(f"{ref.path}: file not found (image id {iid} in {file})", ref)
         return ref
 
     def _images(
         self, data: dict[str, Any], bad: BadSampleLog
-    ) -> tuple[dict[int, ImageRef], set[int]]:
-        images: dict[int, ImageRef] = {}
+    ) -> tuple[list[ImageRef], dict[int, int], set[int]]:
+        refs: list[ImageRef] = []
+        rows: dict[int, int] = {}  # image id -> index in refs
         dropped: set[int] = set()
         for i, im in enumerate(data["images"]):
             try:
                 ref = self._image(i, im)
-                if int(ref.image_id) in images or int(ref.image_id) in dropped:
+                if int(ref.image_id) in rows or int(ref.image_id) in dropped:
                     raise AnnotationError(
                         f"{self.annotation_file}: duplicate image id {ref.image_id}"
                     )
@@ -209,8 +257,9 @@ class CocoInstances(Source):
             except DataError as exc:
                 bad.report(exc)
                 continue
-            images[int(ref.image_id)] = ref
-        return images, dropped
+            rows[int(ref.image_id)] = len(refs)
+            refs.append(ref)
+        return refs, rows, dropped
 
     def _categories(self, data: dict[str, Any]) -> dict[int, str]:
         cats: dict[int, str] = {}
@@ -229,109 +278,205 @@ class CocoInstances(Source):
     def _annotations(
         self,
         data: dict[str, Any],
-        images: dict[int, ImageRef],
+        rows: dict[int, int],
         dropped: set[int],
-        bad: BadSampleLog,
-    ) -> dict[int, list[dict[str, Any]]]:
-        file = self.annotation_file
-        per_image: dict[int, list[dict[str, Any]]] = {}
+        errors: list[tuple[int, DataError]],
+    ) -> _Annotations:
+        """Structural checks in file order (errors collected with their position)."""
+        file, cats = self.annotation_file, self.categories
+        out = _Annotations()
         seen: set[int] = set()
         for i, a in enumerate(data["annotations"]):
-            try:
-                if not isinstance(a, dict) or not _is_int(a.get("id")):
-                    raise AnnotationError(f"{file}: annotations[{i}] needs an integer 'id'")
+            if type(a) is Row:  # packed while parsing: ids are ints, iscrowd 0/1, has a segmentation
+                aid, iid, cid, crowd, group, seg = a
+            elif not isinstance(a, dict) or not _is_int(a.get("id")):
+                errors.append((i, AnnotationError(f"{file}: annotations[{i}] needs an integer 'id'")))
+                continue
+            else:
                 aid, iid, cid = a["id"], a.get("image_id"), a.get("category_id")
-                where = f"{file}: annotation {aid}"
-                crowd = a.get("iscrowd", 0)
-                if aid in seen:
-                    raise AnnotationError(f"{file}: duplicate annotation id {aid}")
-                seen.add(aid)
-                if not _is_int(iid) or not _is_int(cid) or crowd not in (0, 1):
-                    raise AnnotationError(
-                        f"{where}: needs integer 'image_id' and 'category_id' and 'iscrowd' 0 or 1"
-                    )
-                if cid not in self.categories:
-                    raise AnnotationError(f"{where}: unknown category id {cid}")
-                if iid not in images and iid not in dropped:
-                    raise AnnotationError(f"{where}: image id {iid} is not among the images")
-                if "segmentation" not in a:
-                    raise AnnotationError(f"{where}: no 'segmentation'")
-            except DataError as exc:
-                bad.report(exc)
+                crowd, group = a.get("iscrowd", 0), -1
+                seg = a.get("segmentation", _NO_SEGMENTATION)
+            if aid in seen:
+                errors.append((i, AnnotationError(f"{file}: duplicate annotation id {aid}")))
+                continue
+            seen.add(aid)
+            why = None
+            if not _is_int(iid) or not _is_int(cid) or crowd not in (0, 1):
+                why = "needs integer 'image_id' and 'category_id' and 'iscrowd' 0 or 1"
+            elif cid not in cats:
+                why = f"unknown category id {cid}"
+            elif iid not in rows and iid not in dropped:
+                why = f"image id {iid} is not among the images"
+            elif seg is _NO_SEGMENTATION:
+                why = "no 'segmentation'"
+            if why is not None:
+                errors.append((i, AnnotationError(f"{file}: annotation {aid}: {why}")))
                 continue
             if iid in dropped:  # its image was already reported and skipped
                 continue
-            ref = images[iid]
-            h, w = ref.size or (0, 0)
-            try:
-                rle: Rle | None = segmentation_to_rle(
-                    a["segmentation"], h, w, f"{where} (image {iid})"
-                )
-            except DataError as exc:
-                bad.report(exc)
-                rle = None  # kept: its class still decides Z_c / Z_c'
-            per_image.setdefault(iid, []).append(
-                {"id": aid, "cat": cid, "crowd": bool(crowd), "rle": rle}
+            out.add(i, aid, rows[iid], cid, crowd, group, seg)
+        return out
+
+    def _geometry(
+        self, anns: _Annotations, packed: PackedPolygons | None, bad_groups: dict[int, Any],
+        k: int, ref: ImageRef, merged: bool,
+    ) -> Rle | None:
+        """The RLE of annotation ``k`` (``merged``), or only its check (returns ``None``).
+
+        Raises:
+            AnnotationError: malformed, of another size than the image, or of zero area.
+        """
+        h, w = ref.size or (0, 0)
+        where = f"{self.annotation_file}: annotation {anns.ids[k]} (image {ref.image_id})"
+        g = anns.group[k]
+        if g < 0 or packed is None:
+            return segmentation_to_rle(anns.raw[k], h, w, where)
+        if g in bad_groups:
+            i, what = bad_groups[g]
+            if what == "empty":
+                raise AnnotationError(f"{where}: empty segmentation (no polygons)")
+            if what == "nan":
+                raise AnnotationError(f"{where}: polygon {i} must be a list of finite numbers")
+            raise AnnotationError(
+                f"{where}: polygon {i} has {packed.n_coords(g, i)} coordinates; a polygon needs "
+                "an even number, at least 6 (three points)"
             )
-        return per_image
+        parts = mask_utils.frPyObjects(packed.polygons(g), h, w)
+        if not merged:  # the union is empty only when every polygon is
+            if not np.any(mask_utils.area(parts) > 0):
+                raise AnnotationError(f"{where}: degenerate segmentation (zero area)")
+            return None
+        rle = parts[0] if len(parts) == 1 else mask_utils.merge(parts)
+        if float(mask_utils.area(rle)) <= 0:
+            raise AnnotationError(f"{where}: degenerate segmentation (zero area)")
+        return rle
 
     # ------------------------------------------------------------------ scan
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
         if class_set is None:
             raise DataError(f"{self.name}: CocoInstances needs a class set")
-        data = load_coco_json(self.annotation_file)
+        data, packed = _load(self.annotation_file, pack=True)
         self.categories = self._categories(data)
         targets = class_set.resolve(self.categories, source=self.annotation_file, strict=False)
-        images, dropped = self._images(data, bad)
-        per_image = self._annotations(data, images, dropped, bad)
+        refs, rows, dropped = self._images(data, bad)
+        errors: list[tuple[int, DataError]] = []
+        anns = self._annotations(data, rows, dropped, errors)
+        del data, rows
         index = SourceIndex(
             classes=list(dict.fromkeys(targets.values())), categories=list(self.categories.values())
         )
-        self._class_rles, self._object_rles = {}, {}
-        for iid, ref in images.items():
-            anns = per_image.get(iid, [])
-            hits = [a for a in anns if a["cat"] in targets]
-            if not hits:
+        img = np.frombuffer(anns.image, dtype=np.int64)
+        hit = np.fromiter((c in targets for c in anns.cats), bool, len(anns.cats))
+        is_natural = np.zeros(len(refs), bool)
+        is_natural[img[hit]] = True
+        order = np.argsort(img, kind="stable")  # annotations grouped by image, in file order
+        bounds = np.searchsorted(img[order], np.arange(len(refs) + 1)).tolist()
+        bad_groups = packed.first_errors() if packed is not None else {}
+        store, nat_ids, nat_range = RleStore(), array("q"), array("q")
+        obj_ids, obj_rle = array("q"), array("q")
+        for r, ref in enumerate(refs):
+            ks = order[bounds[r] : bounds[r + 1]].tolist()
+            if not is_natural[r]:
                 index.backgrounds.append(ref)
+                for k in ks:  # checked only: nothing of a background is kept
+                    try:
+                        self._geometry(anns, packed, bad_groups, k, ref, merged=False)
+                    except DataError as exc:
+                        errors.append((anns.pos[k], exc))
                 continue
             index.naturals.append(ref)  # Z_c' even when every hit turns out unusable
-            rles = {a["id"]: a["rle"] for a in anns if a["rle"] is not None}
-            self._class_rles[ref.image_id] = [a["rle"] for a in hits if a["rle"] is not None]
-            for a in hits:
-                if a["crowd"] or a["rle"] is None:
+            rles: dict[int, Rle] = {}
+            for k in ks:
+                try:
+                    rle = self._geometry(anns, packed, bad_groups, k, ref, merged=True)
+                except DataError as exc:
+                    errors.append((anns.pos[k], exc))  # kept: its class still decides Z_c / Z_c'
                     continue
-                area = float(mask_utils.area(a["rle"]))
-                if area < self.min_area or self._visibility(a["id"], rles) < self.min_visibility:
+                assert rle is not None
+                rles[k] = rle
+            hits = [k for k in ks if hit[k] and k in rles]
+            at = {k: store.add(rles[k]["counts"]) for k in hits}
+            nat_ids.append(int(ref.image_id))
+            nat_range.extend((len(store) - len(hits), len(store)))
+            boxes: np.ndarray | None = None
+            for k in hits:
+                if anns.crowd[k]:
                     continue
-                oid = str(a["id"])
-                self._object_rles[oid] = a["rle"]
-                index.objects.append(ObjectRef(ref, oid, self.categories[a["cat"]], area))
+                area = float(mask_utils.area(rles[k]))
+                if area < self.min_area:
+                    continue
+                if boxes is None:
+                    boxes = mask_utils.toBbox(list(rles.values())).reshape(-1, 4)
+                if self._visibility(k, rles, boxes) < self.min_visibility:
+                    continue
+                obj_ids.append(anns.ids[k])
+                obj_rle.append(at[k])
+                cname = self.categories[anns.cats[k]]
+                index.objects.append(ObjectRef(ref, str(anns.ids[k]), cname, area))
+        for _, exc in sorted(errors, key=lambda e: e[0]):
+            bad.report(exc)
+        store.freeze()
+        self._store = store
+        n_order = np.argsort(np.frombuffer(nat_ids, dtype=np.int64), kind="stable")
+        self._nat_ids = np.frombuffer(nat_ids, dtype=np.int64)[n_order].copy()
+        self._nat_range = np.frombuffer(nat_range, dtype=np.int64).reshape(-1, 2)[n_order].copy()
+        o_order = np.argsort(np.frombuffer(obj_ids, dtype=np.int64), kind="stable")
+        self._obj_ids = np.frombuffer(obj_ids, dtype=np.int64)[o_order].copy()
+        self._obj_rle = np.frombuffer(obj_rle, dtype=np.int64)[o_order].copy()
         return index
 
     @staticmethod
-    def _visibility(aid: int, rles: dict[int, Rle]) -> float:
-        others = [r for k, r in rles.items() if k != aid]
-        if not others:
+    def _visibility(k: int, rles: dict[int, Rle], boxes: np.ndarray) -> float:
+        """Share of annotation ``k``'s mask not covered by the image's other regions.
+
+        Only regions whose boxes meet its box can cover it, so only those are merged.
+        """
+        keys = list(rles)
+        if len(keys) == 1:
             return 1.0
-        own = rles[aid]
+        i = keys.index(k)
+        x, y, w, h = boxes[i]
+        meet = (boxes[:, 0] < x + w) & (x < boxes[:, 0] + boxes[:, 2])
+        meet &= (boxes[:, 1] < y + h) & (y < boxes[:, 1] + boxes[:, 3])
+        meet[i] = False
+        own = rles[k]
+        if not meet.any():
+            return 1.0
+        others = [rles[keys[j]] for j in np.flatnonzero(meet).tolist()]
         covered = mask_utils.merge([own, mask_utils.merge(others)], intersect=True)
         return 1.0 - float(mask_utils.area(covered)) / max(float(mask_utils.area(own)), 1.0)
 
     # ------------------------------------------------------------------ loading
+    @staticmethod
+    def _find(keys: np.ndarray, key: str) -> int | None:
+        try:
+            v = int(key)
+        except ValueError:
+            return None
+        i = int(np.searchsorted(keys, v))
+        return i if i < len(keys) and int(keys[i]) == v else None
+
     def load_class_mask(self, ref: ImageRef, size: tuple[int, int]) -> Tensor:
-        rles = self._class_rles.get(ref.image_id)
-        if rles is None:
+        row = self._find(self._nat_ids, ref.image_id)
+        if row is None:
             raise MaskError(f"{self.name}: image id {ref.image_id} is not a natural image (Z_c')")
-        if not rles:  # every class region was malformed and skipped: nothing certain to mask
+        lo, hi = (int(v) for v in self._nat_range[row])
+        if lo == hi:  # every class region was malformed and skipped: nothing certain to mask
             raise MaskError(f"{self.name}: image id {ref.image_id} has no valid class region")
-        return _decode(mask_utils.merge(rles))
+        stated = ref.size or size
+        return _decode(mask_utils.merge([self._store.get(s, stated) for s in range(lo, hi)]))
 
     def load_objects(
         self, ref: ImageRef, objects: Sequence[ObjectRef]
     ) -> list[tuple[Tensor, Tensor]]:
         image = self.load_image(ref)
+        size = ref.size or (int(image.shape[1]), int(image.shape[2]))
         out = []
         for obj in objects:
             where = f"{self.annotation_file}: annotation {obj.object_id} (image {ref.image_id})"
-            out.append(crop_to_mask(image, _decode(self._object_rles[obj.object_id]), where))
+            i = self._find(self._obj_ids, obj.object_id)
+            if i is None:
+                raise MaskError(f"{where}: not an object of this source's last scan")
+            rle = self._store.get(int(self._obj_rle[i]), size)
+            out.append(crop_to_mask(image, _decode(rle), where))
         return out
