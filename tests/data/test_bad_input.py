@@ -42,8 +42,8 @@ def _dm(root: Path, **kw: Any) -> BlindDataModule:
 def test_corrupt_image_raises_or_is_skipped_once(coco_dir: Path) -> None:
     (coco_dir / "images" / "000000000002.png").write_bytes(b"\x89PNG\r\n\x1a\n broken")
     with pytest.raises(BadImageError, match=r"000000000002\.png: not a readable image"):
-        _dm(coco_dir).setup("fit")
-    dm = _dm(coco_dir, on_bad_sample="skip")
+        _dm(coco_dir, verify_images=True).setup("fit")
+    dm = _dm(coco_dir, on_bad_sample="skip", verify_images=True)
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         dm.setup("fit")
@@ -65,7 +65,7 @@ def test_missing_image_file(coco_dir: Path) -> None:
 def test_image_size_differs_from_annotation(coco_dir: Path) -> None:
     cv2.imwrite(str(coco_dir / "images" / "000000000007.png"), np.zeros((10, 10, 3), np.uint8))
     with pytest.raises(BadImageError, match=r"000000000007\.png: image is 10x10 but .* says 48x64"):
-        _dm(coco_dir).setup("fit")
+        _dm(coco_dir, verify_images=True).setup("fit")
 
 
 @pytest.mark.parametrize(
@@ -162,7 +162,7 @@ def test_setup_never_fails_mid_epoch_under_skip(coco_dir: Path) -> None:
         coco_dir,
         lambda d: d["annotations"].append({**d["annotations"][0], "id": 999, "category_id": 77}),
     )
-    dm = _dm(coco_dir, on_bad_sample="skip", overlay=Overlay(seed=0))
+    dm = _dm(coco_dir, on_bad_sample="skip", overlay=Overlay(seed=0), verify_images=True)
     with pytest.warns(UserWarning, match=r"skipped 3 bad sample\(s\)"):
         dm.setup("fit")
     for batch in dm.train_dataloader():

@@ -18,13 +18,11 @@ scans in well under a minute and a few hundred MB.
 from __future__ import annotations
 
 import json
-import math
 import os
 import warnings
-from array import array
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TypeGuard
+from typing import Any
 
 import numpy as np
 import torch
@@ -33,6 +31,13 @@ from torch import Tensor
 
 from blindkit.data.class_sets import ClassSet
 from blindkit.data.coco_index import PackedPolygons, RleStore, Row, parse_instances
+from blindkit.data.coco_scan import (
+    Annotations,
+    IndexBuilder,
+    Rle,
+    _is_int,
+    segmentation_to_rle,
+)
 from blindkit.data.errors import AnnotationError, BadImageError, DataError, MaskError
 from blindkit.data.source import (
     BadSampleLog,
@@ -45,8 +50,6 @@ from blindkit.data.source import (
 from blindkit.registry import register
 
 __all__ = ["CocoInstances", "load_coco_json", "segmentation_to_rle"]
-
-Rle = dict[str, Any]
 
 
 def load_coco_json(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -78,70 +81,6 @@ def _load(path: str | os.PathLike[str], pack: bool) -> tuple[dict[str, Any], Pac
     return data, packed
 
 
-def _is_int(v: Any) -> TypeGuard[int]:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def segmentation_to_rle(seg: Any, height: int, width: int, where: str) -> Rle:
-    """One compressed RLE for a COCO ``segmentation`` (polygons, or uncompressed/compressed RLE).
-
-    Raises:
-        AnnotationError: malformed, of another size than the image, or empty (zero area).
-    """
-    if isinstance(seg, list):
-        polys = []
-        for i, poly in enumerate(seg):
-            if not isinstance(poly, list) or not all(_is_number(v) for v in poly):
-                raise AnnotationError(f"{where}: polygon {i} must be a list of finite numbers")
-            if len(poly) < 6 or len(poly) % 2:
-                raise AnnotationError(
-                    f"{where}: polygon {i} has {len(poly)} coordinates; a polygon needs an even "
-                    "number, at least 6 (three points)"
-                )
-            polys.append([float(v) for v in poly])
-        if not polys:
-            raise AnnotationError(f"{where}: empty segmentation (no polygons)")
-        rle = mask_utils.merge(mask_utils.frPyObjects(polys, height, width))
-    elif isinstance(seg, dict):
-        size, counts = seg.get("size"), seg.get("counts")
-        if not (isinstance(size, list) and len(size) == 2 and all(_is_int(v) for v in size)):
-            raise AnnotationError(f"{where}: RLE 'size' must be [height, width]")
-        if list(size) != [height, width]:
-            raise AnnotationError(
-                f"{where}: RLE size {size[0]}x{size[1]} does not match the image {height}x{width}"
-            )
-        if isinstance(counts, list):
-            if not all(_is_int(v) and v >= 0 for v in counts) or sum(counts) != height * width:
-                raise AnnotationError(
-                    f"{where}: uncompressed RLE counts must be non-negative ints summing to "
-                    f"{height}*{width}"
-                )
-            rle = mask_utils.frPyObjects({"size": size, "counts": counts}, height, width)
-        elif isinstance(counts, str):
-            try:
-                rle = {"size": size, "counts": counts.encode("ascii")}
-                area = float(mask_utils.area(rle))
-            except (UnicodeEncodeError, ValueError, TypeError) as exc:
-                raise AnnotationError(f"{where}: malformed compressed RLE ({exc})") from None
-            if area > height * width:
-                raise AnnotationError(f"{where}: malformed compressed RLE (area {area})")
-        else:
-            raise AnnotationError(f"{where}: RLE 'counts' must be a list or a string")
-    else:
-        raise AnnotationError(
-            f"{where}: 'segmentation' must be polygons (a list) or RLE (an object), "
-            f"got {type(seg).__name__}"
-        )
-    if float(mask_utils.area(rle)) <= 0:
-        raise AnnotationError(f"{where}: degenerate segmentation (zero area)")
-    return rle
-
-
-
 class _MissingImage(BadImageError):
     def __init__(self, message: str, ref: ImageRef) -> None:
         super().__init__(message)
@@ -156,32 +95,6 @@ def _decode(rle: Rle) -> Tensor:
 
 
 _NO_SEGMENTATION = object()
-
-
-class _Annotations:
-    """The structurally valid annotations of a file, as parallel compact arrays.
-
-    ``pos`` is the position in the file (errors are reported in file order), ``image`` the
-    row of the image in the scan's image list, ``group`` the packed polygons (``-1``: the
-    segmentation as parsed is in ``raw``).
-    """
-
-    def __init__(self) -> None:
-        self.pos, self.image, self.group = array("q"), array("q"), array("q")
-        self.crowd = array("b")
-        self.ids: list[int] = []
-        self.cats: list[int] = []
-        self.raw: dict[int, Any] = {}
-
-    def add(self, pos: int, aid: int, row: int, cid: int, crowd: Any, group: int, seg: Any) -> None:
-        if group < 0:
-            self.raw[len(self.ids)] = seg
-        self.pos.append(pos)
-        self.image.append(row)
-        self.group.append(group)
-        self.crowd.append(bool(crowd))
-        self.ids.append(aid)
-        self.cats.append(cid)
 
 
 @register("overlay_source", "coco")
@@ -281,27 +194,33 @@ class CocoInstances(Source):
         rows: dict[int, int],
         dropped: set[int],
         errors: list[tuple[int, DataError]],
-    ) -> _Annotations:
+    ) -> Annotations:
         """Structural checks in file order (errors collected with their position)."""
         file, cats = self.annotation_file, self.categories
-        out = _Annotations()
+        out = Annotations()
         seen: set[int] = set()
         for i, a in enumerate(data["annotations"]):
-            if type(a) is Row:  # packed while parsing: ids are ints, iscrowd 0/1, has a segmentation
+            if (
+                type(a) is Row
+            ):  # packed while parsing: ids are ints, iscrowd 0/1, has a segmentation
                 aid, iid, cid, crowd, group, seg = a
+                checked = True
             elif not isinstance(a, dict) or not _is_int(a.get("id")):
-                errors.append((i, AnnotationError(f"{file}: annotations[{i}] needs an integer 'id'")))
+                errors.append(
+                    (i, AnnotationError(f"{file}: annotations[{i}] needs an integer 'id'"))
+                )
                 continue
             else:
                 aid, iid, cid = a["id"], a.get("image_id"), a.get("category_id")
                 crowd, group = a.get("iscrowd", 0), -1
                 seg = a.get("segmentation", _NO_SEGMENTATION)
+                checked = False
             if aid in seen:
                 errors.append((i, AnnotationError(f"{file}: duplicate annotation id {aid}")))
                 continue
             seen.add(aid)
             why = None
-            if not _is_int(iid) or not _is_int(cid) or crowd not in (0, 1):
+            if not checked and (not _is_int(iid) or not _is_int(cid) or crowd not in (0, 1)):
                 why = "needs integer 'image_id' and 'category_id' and 'iscrowd' 0 or 1"
             elif cid not in cats:
                 why = f"unknown category id {cid}"
@@ -317,40 +236,6 @@ class CocoInstances(Source):
             out.add(i, aid, rows[iid], cid, crowd, group, seg)
         return out
 
-    def _geometry(
-        self, anns: _Annotations, packed: PackedPolygons | None, bad_groups: dict[int, Any],
-        k: int, ref: ImageRef, merged: bool,
-    ) -> Rle | None:
-        """The RLE of annotation ``k`` (``merged``), or only its check (returns ``None``).
-
-        Raises:
-            AnnotationError: malformed, of another size than the image, or of zero area.
-        """
-        h, w = ref.size or (0, 0)
-        where = f"{self.annotation_file}: annotation {anns.ids[k]} (image {ref.image_id})"
-        g = anns.group[k]
-        if g < 0 or packed is None:
-            return segmentation_to_rle(anns.raw[k], h, w, where)
-        if g in bad_groups:
-            i, what = bad_groups[g]
-            if what == "empty":
-                raise AnnotationError(f"{where}: empty segmentation (no polygons)")
-            if what == "nan":
-                raise AnnotationError(f"{where}: polygon {i} must be a list of finite numbers")
-            raise AnnotationError(
-                f"{where}: polygon {i} has {packed.n_coords(g, i)} coordinates; a polygon needs "
-                "an even number, at least 6 (three points)"
-            )
-        parts = mask_utils.frPyObjects(packed.polygons(g), h, w)
-        if not merged:  # the union is empty only when every polygon is
-            if not np.any(mask_utils.area(parts) > 0):
-                raise AnnotationError(f"{where}: degenerate segmentation (zero area)")
-            return None
-        rle = parts[0] if len(parts) == 1 else mask_utils.merge(parts)
-        if float(mask_utils.area(rle)) <= 0:
-            raise AnnotationError(f"{where}: degenerate segmentation (zero area)")
-        return rle
-
     # ------------------------------------------------------------------ scan
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
         if class_set is None:
@@ -365,86 +250,31 @@ class CocoInstances(Source):
         index = SourceIndex(
             classes=list(dict.fromkeys(targets.values())), categories=list(self.categories.values())
         )
-        img = np.frombuffer(anns.image, dtype=np.int64)
-        hit = np.fromiter((c in targets for c in anns.cats), bool, len(anns.cats))
-        is_natural = np.zeros(len(refs), bool)
-        is_natural[img[hit]] = True
-        order = np.argsort(img, kind="stable")  # annotations grouped by image, in file order
-        bounds = np.searchsorted(img[order], np.arange(len(refs) + 1)).tolist()
-        bad_groups = packed.first_errors() if packed is not None else {}
-        store, nat_ids, nat_range = RleStore(), array("q"), array("q")
-        obj_ids, obj_rle = array("q"), array("q")
-        for r, ref in enumerate(refs):
-            ks = order[bounds[r] : bounds[r + 1]].tolist()
-            if not is_natural[r]:
-                index.backgrounds.append(ref)
-                for k in ks:  # checked only: nothing of a background is kept
-                    try:
-                        self._geometry(anns, packed, bad_groups, k, ref, merged=False)
-                    except DataError as exc:
-                        errors.append((anns.pos[k], exc))
-                continue
-            index.naturals.append(ref)  # Z_c' even when every hit turns out unusable
-            rles: dict[int, Rle] = {}
-            for k in ks:
-                try:
-                    rle = self._geometry(anns, packed, bad_groups, k, ref, merged=True)
-                except DataError as exc:
-                    errors.append((anns.pos[k], exc))  # kept: its class still decides Z_c / Z_c'
-                    continue
-                assert rle is not None
-                rles[k] = rle
-            hits = [k for k in ks if hit[k] and k in rles]
-            at = {k: store.add(rles[k]["counts"]) for k in hits}
-            nat_ids.append(int(ref.image_id))
-            nat_range.extend((len(store) - len(hits), len(store)))
-            boxes: np.ndarray | None = None
-            for k in hits:
-                if anns.crowd[k]:
-                    continue
-                area = float(mask_utils.area(rles[k]))
-                if area < self.min_area:
-                    continue
-                if boxes is None:
-                    boxes = mask_utils.toBbox(list(rles.values())).reshape(-1, 4)
-                if self._visibility(k, rles, boxes) < self.min_visibility:
-                    continue
-                obj_ids.append(anns.ids[k])
-                obj_rle.append(at[k])
-                cname = self.categories[anns.cats[k]]
-                index.objects.append(ObjectRef(ref, str(anns.ids[k]), cname, area))
+        builder = IndexBuilder(
+            self.annotation_file,
+            refs,
+            anns,
+            packed,
+            self.categories,
+            set(targets),
+            self.min_area,
+            self.min_visibility,
+            errors,
+        )
+        builder.run(index)
         for _, exc in sorted(errors, key=lambda e: e[0]):
             bad.report(exc)
-        store.freeze()
-        self._store = store
-        n_order = np.argsort(np.frombuffer(nat_ids, dtype=np.int64), kind="stable")
-        self._nat_ids = np.frombuffer(nat_ids, dtype=np.int64)[n_order].copy()
-        self._nat_range = np.frombuffer(nat_range, dtype=np.int64).reshape(-1, 2)[n_order].copy()
-        o_order = np.argsort(np.frombuffer(obj_ids, dtype=np.int64), kind="stable")
-        self._obj_ids = np.frombuffer(obj_ids, dtype=np.int64)[o_order].copy()
-        self._obj_rle = np.frombuffer(obj_rle, dtype=np.int64)[o_order].copy()
+        self._store = builder.store
+        nat = np.frombuffer(builder.nat_ids, dtype=np.int64)
+        n_order = np.argsort(nat, kind="stable")
+        self._nat_ids = nat[n_order].copy()
+        ranges = np.frombuffer(builder.nat_range, dtype=np.int64).reshape(-1, 2)
+        self._nat_range = ranges[n_order].copy()
+        obj = np.frombuffer(builder.obj_ids, dtype=np.int64)
+        o_order = np.argsort(obj, kind="stable")
+        self._obj_ids = obj[o_order].copy()
+        self._obj_rle = np.frombuffer(builder.obj_rle, dtype=np.int64)[o_order].copy()
         return index
-
-    @staticmethod
-    def _visibility(k: int, rles: dict[int, Rle], boxes: np.ndarray) -> float:
-        """Share of annotation ``k``'s mask not covered by the image's other regions.
-
-        Only regions whose boxes meet its box can cover it, so only those are merged.
-        """
-        keys = list(rles)
-        if len(keys) == 1:
-            return 1.0
-        i = keys.index(k)
-        x, y, w, h = boxes[i]
-        meet = (boxes[:, 0] < x + w) & (x < boxes[:, 0] + boxes[:, 2])
-        meet &= (boxes[:, 1] < y + h) & (y < boxes[:, 1] + boxes[:, 3])
-        meet[i] = False
-        own = rles[k]
-        if not meet.any():
-            return 1.0
-        others = [rles[keys[j]] for j in np.flatnonzero(meet).tolist()]
-        covered = mask_utils.merge([own, mask_utils.merge(others)], intersect=True)
-        return 1.0 - float(mask_utils.area(covered)) / max(float(mask_utils.area(own)), 1.0)
 
     # ------------------------------------------------------------------ loading
     @staticmethod

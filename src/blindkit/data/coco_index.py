@@ -15,18 +15,19 @@ instance.
 from __future__ import annotations
 
 import json
+import warnings
 from array import array
 from typing import Any
 
 import numpy as np
 
-__all__ = ["PackedPolygons", "RleStore", "Row", "parse_instances"]
+__all__ = ["PackedPolygons", "RleStore", "Row", "parse_instances", "polygon_facts"]
 
 _NUM = frozenset((float, int))
 _I64 = 2**63
 
 
-class Row(tuple):  # type: ignore[type-arg]
+class Row(tuple):
     """A packed annotation: ``(id, image_id, category_id, iscrowd, group, raw_segmentation)``.
 
     ``group`` is the index of its polygons in :class:`PackedPolygons` (``-1`` when the
@@ -108,16 +109,17 @@ class PackedPolygons:
 
         ``what`` is ``"nan"`` (a coordinate is not finite) or ``"len"`` (fewer than 6
         coordinates, or an odd number); groups without any polygon map to ``(-1, "empty")``.
-        Checked for all groups at once; only bad groups appear.
+        Checked for all groups at once; only bad groups appear. Sets ``valid`` (per polygon).
         """
         pe, ge = self.poly_end_np, self.group_end_np
-        if not len(ge):
-            return {}
         n = np.diff(pe, prepend=0)
         code = np.where((n < 6) | (n % 2 == 1), 2, 0).astype(np.int8)
         bad_pos = np.flatnonzero(~np.isfinite(self.xy_np))
         if bad_pos.size:  # a number check comes before the length check, as one by one
             code[np.searchsorted(pe, bad_pos, side="right")] = 1
+        self.valid = code == 0
+        if not len(ge):
+            return {}
         g_start = np.concatenate([[0], ge[:-1]]).astype(np.int64)
         cum = np.concatenate([[0], np.cumsum(code > 0)])
         out: dict[int, tuple[int, str]] = {}
@@ -190,3 +192,77 @@ class RleStore:
     def nbytes(self) -> int:
         """Bytes held."""
         return int(self.data.nbytes + self.end.nbytes)
+
+
+def polygon_facts(
+    packed: PackedPolygons, valid: np.ndarray, chunk: int = 1 << 18
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per polygon group: a proof that it covers a pixel, and a box that holds its pixels.
+
+    A group is *proven* non-empty when one of its polygons holds an integer point that lies
+    inside it (even-odd rule, as pycocotools fills) at least 2 px away from every edge and
+    inside the image box given later; pycocotools' rasteriser moves edges by well under a pixel,
+    so that pixel is on. Groups that are not proven are rasterised exactly by the caller.
+
+    Args:
+        packed: the polygons.
+        valid: per polygon, whether it has an even number (>= 6) of finite coordinates.
+        chunk: polygons per vectorised step (bounds the temporary memory).
+
+    Returns:
+        ``point`` ``(G, 2)`` float: the proving point per group (NaN where none), and ``box``
+        ``(G, 4)`` float ``x0, y0, x1, y1`` (exclusive, pixels, 1 px margin) of its vertices.
+    """
+    pe, ge, xy = packed.poly_end_np, packed.group_end_np, packed.xy_np
+    n_poly = len(pe)
+    starts = np.concatenate([[0], pe[:-1]]).astype(np.int64)
+    poly_point = np.full((n_poly, 2), np.nan)
+    poly_box = np.full((n_poly, 4), np.nan)
+    for c0 in range(0, n_poly, chunk):
+        polys = np.flatnonzero(valid[c0 : c0 + chunk]) + c0
+        if not polys.size:
+            continue
+        nv = (pe[polys] - starts[polys]) // 2
+        first = np.concatenate([[0], np.cumsum(nv)[:-1]])
+        pid = np.repeat(np.arange(polys.size), nv)
+        k = np.arange(int(nv.sum())) - first[pid]
+        base = starts[polys][pid] + 2 * k
+        x, y = xy[base], xy[base + 1]
+        nxt = np.arange(x.size) + 1
+        nxt[first + nv - 1] = first  # each polygon closes on its first vertex
+        x2, y2 = x[nxt], y[nxt]
+        px = np.rint(np.add.reduceat(x, first) / nv)
+        py = np.rint(np.add.reduceat(y, first) / nv)
+        qx, qy = px[pid], py[pid]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cross = ((y > qy) != (y2 > qy)) & (qx < (x2 - x) * (qy - y) / (y2 - y) + x)
+            dx, dy = x2 - x, y2 - y
+            t = np.clip(((qx - x) * dx + (qy - y) * dy) / (dx * dx + dy * dy), 0.0, 1.0)
+        t = np.where(np.isfinite(t), t, 0.0)
+        d2 = (x + t * dx - qx) ** 2 + (y + t * dy - qy) ** 2
+        inside = (np.add.reduceat(cross.astype(np.int64), first) % 2 == 1) & (
+            np.minimum.reduceat(d2, first) >= 4.0
+        )
+        poly_point[polys[inside], 0], poly_point[polys[inside], 1] = px[inside], py[inside]
+        poly_box[polys, 0] = np.floor(np.minimum.reduceat(x, first)) - 1
+        poly_box[polys, 1] = np.floor(np.minimum.reduceat(y, first)) - 1
+        poly_box[polys, 2] = np.ceil(np.maximum.reduceat(x, first)) + 2
+        poly_box[polys, 3] = np.ceil(np.maximum.reduceat(y, first)) + 2
+    n_group = len(ge)
+    point = np.full((n_group, 2), np.nan)
+    box = np.full((n_group, 4), np.nan)
+    g_start = np.concatenate([[0], ge[:-1]]).astype(np.int64)
+    nonempty = np.flatnonzero(ge > g_start)
+    if nonempty.size:
+        gs = g_start[nonempty]
+        with warnings.catch_warnings():  # all-NaN groups (invalid polygons) stay NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for j, red in ((0, np.fmin), (1, np.fmin), (2, np.fmax), (3, np.fmax)):
+                box[nonempty, j] = red.reduceat(poly_box[:, j], gs)
+        # the first proven polygon of each group gives its point
+        has = ~np.isnan(poly_point[:, 0])
+        proven_idx = np.flatnonzero(has)
+        owner = np.searchsorted(ge, proven_idx, side="right")
+        _, first_of = np.unique(owner, return_index=True)
+        point[owner[first_of]] = poly_point[proven_idx[first_of]]
+    return point, box

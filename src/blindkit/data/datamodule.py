@@ -7,12 +7,17 @@ that reaches the task follows :class:`~blindkit.batch.BlindBatch`.
 
 Validation uses the held-out split with overlays drawn from a fixed seed per batch: the same
 pairs every epoch.
+
+Setup reads annotations and file listings only: images are verified when first read
+(:mod:`blindkit.data.lazy`), and the cut-out banks are built on first use; ``verify_images``
+restores the check of every image (and the banks) at setup.
 """
 
 from __future__ import annotations
 
 import warnings
-from typing import Any, Literal
+from collections.abc import Callable
+from typing import Any, Literal, cast
 
 import lightning.pytorch as pl
 import torch
@@ -25,6 +30,7 @@ from blindkit.data.class_sets import ClassSet
 from blindkit.data.cutouts import CutoutBank, progress_bar
 from blindkit.data.datasets import BackgroundDataset, NaturalCollate, NaturalDataset, ResizeMode
 from blindkit.data.errors import ClassSetError, DataError, EmptySplitError
+from blindkit.data.lazy import BAD_SAMPLES, CheckedDataset, ReportingCollate
 from blindkit.data.overlay import Overlay, OverlayOutput
 from blindkit.data.source import (
     BadSampleLog,
@@ -48,6 +54,18 @@ class Split:
         self.backgrounds: list[Pair] = []
         self.naturals: list[Pair] = []
         self.objects: list[tuple[Source, ObjectRef]] = []
+
+
+class _Banks(dict[str, CutoutBank]):
+    """The cut-out banks by split, each built on first access."""
+
+    def __init__(self, build: Callable[[str], CutoutBank]) -> None:
+        super().__init__()
+        self._build = build
+
+    def __missing__(self, split: str) -> CutoutBank:
+        bank = self[split] = self._build(split)
+        return bank
 
 
 @register("datamodule", "blind-pairs")
@@ -80,9 +98,12 @@ class BlindDataModule(pl.LightningDataModule):
         mask_mode: ``binary`` puts the binary M in ``overlay_mask``; ``soft`` the
             compositing weight (feathered edges).
         on_bad_sample: ``raise`` at the first bad file, annotation or mask; ``skip`` it and
-            count all skipped in one warning at the end of setup.
-        verify_images: decode every image once during setup, so a corrupt file fails there
-            (or is skipped), never mid-epoch.
+            count: the skips of setup in one warning at its end, images found bad when first
+            read (see ``verify_images``) in one warning per batch that meets new ones.
+        verify_images: decode every image and build the cut-out banks during setup, so a
+            corrupt file fails there (or is skipped), never mid-epoch. Off (the default),
+            setup reads no image: each is verified when first read and a bad one follows
+            ``on_bad_sample`` then (raised, or skipped and replaced by the next good one).
         val_size: at most this many held-out backgrounds in validation.
         seed: seed of the cut-out subset and of the fixed validation overlays.
         progress: show progress bars during setup.
@@ -110,7 +131,7 @@ class BlindDataModule(pl.LightningDataModule):
         augmentation: TrainAugmentation | None = None,
         mask_mode: Literal["binary", "soft"] = "binary",
         on_bad_sample: OnBadSample = "raise",
-        verify_images: bool = True,
+        verify_images: bool = False,
         val_size: int | None = 256,
         seed: int = 0,
         progress: bool = False,
@@ -140,7 +161,10 @@ class BlindDataModule(pl.LightningDataModule):
         self.verify_images, self.val_size = verify_images, val_size
         self.seed, self.progress = seed, progress
         self.train_split, self.val_split = Split(), Split()
-        self.banks: dict[str, CutoutBank] = {}
+        self.banks: dict[str, CutoutBank] = _Banks(self._build_bank)
+        self._checked: dict[str, CheckedDataset] = {}
+        self._train_objects: list[tuple[Source, ObjectRef]] = []
+        self._reported: set[tuple[str, int]] = set()
         self._device_banks: dict[tuple[str, str], CutoutBank] = {}
         self.bad = BadSampleLog(on_bad_sample)
         self._ready = False
@@ -191,9 +215,7 @@ class BlindDataModule(pl.LightningDataModule):
         return self.train_split
 
     def verify(self, items: list[Pair], natural: bool, what: str) -> list[Pair]:
-        """The items that load (all of them when ``verify_images`` is off); others reported."""
-        if not self.verify_images:
-            return items
+        """The items that load (each decoded once); the others are reported."""
         kept, bar = [], progress_bar(len(items), f"verify {what}", self.progress)
         for src, ref in items:
             try:
@@ -208,56 +230,96 @@ class BlindDataModule(pl.LightningDataModule):
         return kept
 
     def setup(self, stage: str | None = None) -> None:
-        """Scan, verify, build the cut-out banks and the datasets (once)."""
+        """Scan, split and build the datasets (once); see ``verify_images`` for the images."""
         if self._ready:
             return
         self.scan()
         tr, va = self.train_split, self.val_split
         train_bg = tr.backgrounds + ([] if self.exclude_held_out else va.backgrounds)
         train_nat = tr.naturals + ([] if self.exclude_held_out else va.naturals)
-        train_obj = tr.objects + ([] if self.exclude_held_out else va.objects)
+        self._train_objects = tr.objects + ([] if self.exclude_held_out else va.objects)
         val_bg = va.backgrounds[: self.val_size] if self.val_size is not None else va.backgrounds
-        train_bg = self.verify(train_bg, False, "backgrounds")
-        val_bg = self.verify(val_bg, False, "held-out backgrounds")
-        if self.natural_ratio > 0:
-            train_nat = self.verify(train_nat, True, "natural images")
-            val_nat = self.verify(va.naturals, True, "held-out natural images")
-        else:
-            val_nat = []
+        val_nat = va.naturals if self.natural_ratio > 0 else []
+        if self.verify_images:
+            train_bg = self.verify(train_bg, False, "backgrounds")
+            val_bg = self.verify(val_bg, False, "held-out backgrounds")
+            if self.natural_ratio > 0:
+                train_nat = self.verify(train_nat, True, "natural images")
+                val_nat = self.verify(val_nat, True, "held-out natural images")
         if not train_bg:
             raise EmptySplitError(
                 f"no training backgrounds: every image of the sources contains {self.class_set.name!r} "
                 "or is held out; add an image-folder source or lower held_out.fraction"
             )
-        self.banks["train"] = self._bank(train_obj, self.seed)
-        if va.objects:
-            self.banks["val"] = self._bank(va.objects, self.seed + 1)
-        else:
-            self.banks["val"] = self.banks["train"]
-            if val_bg:
-                warnings.warn(
-                    "the held-out split has no cut-outs; validation pastes training cut-outs",
-                    stacklevel=2,
-                )
-        self.train_set = BackgroundDataset(train_bg, self.size, self.resize, self.pad_value)
-        self.val_set = BackgroundDataset(val_bg, self.size, self.resize, self.pad_value)
-        self.train_naturals = self._naturals(train_nat)
-        self.val_naturals = self._naturals(val_nat)
+        if not va.objects and val_bg:
+            warnings.warn(
+                "the held-out split has no cut-outs; validation pastes training cut-outs",
+                stacklevel=2,
+            )
+        self.banks = _Banks(self._build_bank)
+        if self.verify_images:
+            _ = self.banks["train"], self.banks["val"]  # built now, as checked
+        self.train_set = self._checked_set("train", BackgroundDataset(train_bg, *self._fit))
+        self.val_set = self._checked_set("val", BackgroundDataset(val_bg, *self._fit))
+        self.train_naturals = self._naturals("train-natural", train_nat)
+        self.val_naturals = self._naturals("val-natural", val_nat)
         if self.natural_ratio > 0 and self.train_naturals is None:
             warnings.warn("natural_ratio > 0 but the sources have no natural images", stacklevel=2)
         self.bad.warn(f"BlindDataModule.setup ({self.class_set.name})")
         self._ready = True
 
-    def _bank(self, objects: list[tuple[Source, ObjectRef]], seed: int) -> CutoutBank:
-        return CutoutBank.build(
+    @property
+    def _fit(self) -> tuple[tuple[int, int], ResizeMode, float]:
+        return self.size, self.resize, self.pad_value
+
+    def _checked_set(self, name: str, ds: Any) -> CheckedDataset:
+        self._checked[name] = CheckedDataset(ds, self.bad.policy, name)
+        return self._checked[name]
+
+    def _build_bank(self, split: str) -> CutoutBank:
+        """The ``train`` or ``val`` bank (a seeded subset of at most ``max_cutouts``)."""
+        if split == "val" and not self.val_split.objects:
+            return self.banks["train"]
+        if split not in ("train", "val"):
+            raise KeyError(split)
+        objects = self._train_objects if split == "train" else self.val_split.objects
+        seed = self.seed if split == "train" else self.seed + 1
+        start = len(self.bad.skipped)
+        bank = CutoutBank.build(
             objects, self.cutout_size, self.bad, self.max_cutouts, seed, self.progress
         )
+        if self._ready:
+            self._warn_new(self.bad.skipped[start:], f"building the {split} cut-out bank")
+        return bank
 
-    def _naturals(self, items: list[Pair]) -> NaturalDataset | None:
-        return NaturalDataset(items, self.size, self.resize, self.pad_value) if items else None
+    def _naturals(self, name: str, items: list[Pair]) -> NaturalDataset | None:
+        if not items:
+            return None
+        ds = NaturalDataset(items, *self._fit)
+        return cast(NaturalDataset, self._checked_set(name, ds))  # same item contract
+
+    def _warn_new(self, messages: list[str], context: str) -> None:
+        if messages:
+            log = BadSampleLog("skip")
+            log.skipped = list(messages)
+            log.warn(f"BlindDataModule ({self.class_set.name}, {context})")
+
+    def _note_bad(self, reports: list[tuple[str, int, str]] | None) -> None:
+        """Count images found bad when first read (once each) and warn about new ones."""
+        reports = list(reports or []) + [r for ds in self._checked.values() for r in ds.drain()]
+        new = []
+        for name, i, message in reports:
+            ds = self._checked.get(name)
+            if ds is not None:
+                ds.bad.add(int(i))  # workers started later skip it without reading it
+            if (name, int(i)) not in self._reported:
+                self._reported.add((name, int(i)))
+                new.append(message)
+        self.bad.skipped += new
+        self._warn_new(new, "reading images")
 
     # ------------------------------------------------------------------ loaders
-    def _loader(self, ds: BackgroundDataset, train: bool) -> DataLoader[Any]:
+    def _loader(self, ds: CheckedDataset, train: bool) -> DataLoader[Any]:
         naturals = self.train_naturals if train else self.val_naturals
         return DataLoader(
             ds,
@@ -267,7 +329,14 @@ class BlindDataModule(pl.LightningDataModule):
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             persistent_workers=self.persistent_workers,
-            collate_fn=NaturalCollate(naturals, self.natural_ratio, None if train else self.seed),
+            collate_fn=ReportingCollate(
+                NaturalCollate(naturals, self.natural_ratio, None if train else self.seed),
+                {
+                    k: v
+                    for k, v in self._checked.items()
+                    if k.startswith("train" if train else "val")
+                },
+            ),
         )
 
     def train_dataloader(self) -> DataLoader[Any]:
@@ -303,6 +372,7 @@ class BlindDataModule(pl.LightningDataModule):
         Returns:
             The :class:`BlindBatch` and the overlay's full output (boxes, parameters).
         """
+        self._note_bad(batch.pop(BAD_SAMPLES, None))
         index: Tensor | None = batch.pop("index", None)
         image: Tensor = batch["image"]
         if train and self.augmentation is not None:
