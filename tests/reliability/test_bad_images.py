@@ -145,7 +145,9 @@ def test_data_preview_names_a_broken_image(name: str, tmp_path: Path) -> None:
     root, bad = _broken_coco(tmp_path, name)
     recipe = coco_recipe(root, tmp_path / "r.yaml")
     keep = Untouched(root, recipe)
-    res = run("data", "preview", "--config", recipe, "--out", tmp_path / "p.png", "--n", "2")
+    res = run(
+        "data", "preview", "--config", recipe, "--out", tmp_path / "p.png", "--n", "2", "--verify"
+    )
     _error_or_skip(res, bad)
     keep.check()
 

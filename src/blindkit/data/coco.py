@@ -8,17 +8,21 @@ decoded by pycocotools (polygons, uncompressed and compressed RLE).
 
 The JSON is validated as it is read: every problem is an :class:`AnnotationError` naming the
 file and the image or annotation id, or, under ``on_bad_sample="skip"``, a skipped entry.
+
+The scan reads the annotations alone (no image is decoded; files are only checked to exist) and
+keeps, for the loaders, just the class regions of Z_c' as compressed RLE in one buffer
+(:class:`~blindkit.data.coco_index.RleStore`), so full COCO (118k images, 860k instances)
+scans in well under a minute and a few hundred MB.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TypeGuard
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,6 +30,14 @@ from pycocotools import mask as mask_utils
 from torch import Tensor
 
 from blindkit.data.class_sets import ClassSet
+from blindkit.data.coco_index import PackedPolygons, RleStore, Row, parse_instances
+from blindkit.data.coco_scan import (
+    Annotations,
+    IndexBuilder,
+    Rle,
+    _is_int,
+    segmentation_to_rle,
+)
 from blindkit.data.errors import AnnotationError, BadImageError, DataError, MaskError
 from blindkit.data.source import (
     BadSampleLog,
@@ -39,8 +51,6 @@ from blindkit.registry import register
 
 __all__ = ["CocoInstances", "load_coco_json", "segmentation_to_rle"]
 
-Rle = dict[str, Any]
-
 
 def load_coco_json(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Read a COCO JSON file and check its top-level layout.
@@ -49,11 +59,18 @@ def load_coco_json(path: str | os.PathLike[str]) -> dict[str, Any]:
         AnnotationError: the file is missing, not JSON, or lacks ``images``/``annotations``/
             ``categories`` lists.
     """
+    return _load(path, pack=False)[0]
+
+
+def _load(path: str | os.PathLike[str], pack: bool) -> tuple[dict[str, Any], PackedPolygons | None]:
     p = Path(path)
     if not p.is_file():
         raise AnnotationError(f"{p}: annotation file not found")
     try:
-        data = json.loads(p.read_bytes())
+        raw = p.read_bytes()
+        text = raw.decode(json.detect_encoding(raw), "surrogatepass")  # as json.loads(bytes)
+        del raw
+        data, packed = parse_instances(text) if pack else (json.loads(text), None)
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise AnnotationError(f"{p}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
@@ -61,70 +78,7 @@ def load_coco_json(path: str | os.PathLike[str]) -> dict[str, Any]:
     for key in ("images", "annotations", "categories"):
         if not isinstance(data.get(key), list):
             raise AnnotationError(f"{p}: key {key!r} must be a list")
-    return data
-
-
-def _is_int(v: Any) -> TypeGuard[int]:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def segmentation_to_rle(seg: Any, height: int, width: int, where: str) -> Rle:
-    """One compressed RLE for a COCO ``segmentation`` (polygons, or uncompressed/compressed RLE).
-
-    Raises:
-        AnnotationError: malformed, of another size than the image, or empty (zero area).
-    """
-    if isinstance(seg, list):
-        polys = []
-        for i, poly in enumerate(seg):
-            if not isinstance(poly, list) or not all(_is_number(v) for v in poly):
-                raise AnnotationError(f"{where}: polygon {i} must be a list of finite numbers")
-            if len(poly) < 6 or len(poly) % 2:
-                raise AnnotationError(
-                    f"{where}: polygon {i} has {len(poly)} coordinates; a polygon needs an even "
-                    "number, at least 6 (three points)"
-                )
-            polys.append([float(v) for v in poly])
-        if not polys:
-            raise AnnotationError(f"{where}: empty segmentation (no polygons)")
-        rle = mask_utils.merge(mask_utils.frPyObjects(polys, height, width))
-    elif isinstance(seg, dict):
-        size, counts = seg.get("size"), seg.get("counts")
-        if not (isinstance(size, list) and len(size) == 2 and all(_is_int(v) for v in size)):
-            raise AnnotationError(f"{where}: RLE 'size' must be [height, width]")
-        if list(size) != [height, width]:
-            raise AnnotationError(
-                f"{where}: RLE size {size[0]}x{size[1]} does not match the image {height}x{width}"
-            )
-        if isinstance(counts, list):
-            if not all(_is_int(v) and v >= 0 for v in counts) or sum(counts) != height * width:
-                raise AnnotationError(
-                    f"{where}: uncompressed RLE counts must be non-negative ints summing to "
-                    f"{height}*{width}"
-                )
-            rle = mask_utils.frPyObjects({"size": size, "counts": counts}, height, width)
-        elif isinstance(counts, str):
-            try:
-                rle = {"size": size, "counts": counts.encode("ascii")}
-                area = float(mask_utils.area(rle))
-            except (UnicodeEncodeError, ValueError, TypeError) as exc:
-                raise AnnotationError(f"{where}: malformed compressed RLE ({exc})") from None
-            if area > height * width:
-                raise AnnotationError(f"{where}: malformed compressed RLE (area {area})")
-        else:
-            raise AnnotationError(f"{where}: RLE 'counts' must be a list or a string")
-    else:
-        raise AnnotationError(
-            f"{where}: 'segmentation' must be polygons (a list) or RLE (an object), "
-            f"got {type(seg).__name__}"
-        )
-    if float(mask_utils.area(rle)) <= 0:
-        raise AnnotationError(f"{where}: degenerate segmentation (zero area)")
-    return rle
+    return data, packed
 
 
 class _MissingImage(BadImageError):
@@ -138,6 +92,9 @@ def _decode(rle: Rle) -> Tensor:
         warnings.simplefilter("ignore", DeprecationWarning)
         arr = mask_utils.decode(rle)
     return torch.from_numpy(np.ascontiguousarray(arr, dtype=np.float32))[None]
+
+
+_NO_SEGMENTATION = object()
 
 
 @register("overlay_source", "coco")
@@ -168,8 +125,11 @@ class CocoInstances(Source):
         self.annotation_file, self.image_dir = str(annotation_file), str(image_dir)
         self.min_area, self.min_visibility = float(min_area), float(min_visibility)
         self.categories: dict[int, str] = {}
-        self._class_rles: dict[str, list[Rle]] = {}  # image id -> class regions (crowd too)
-        self._object_rles: dict[str, Rle] = {}  # object id -> region
+        self._store = RleStore()  # class regions of Z_c' (crowd too), compressed RLE
+        self._nat_ids = np.zeros(0, np.int64)  # natural image ids, sorted
+        self._nat_range = np.zeros((0, 2), np.int64)  # their class regions in the store
+        self._obj_ids = np.zeros(0, np.int64)  # object (annotation) ids, sorted
+        self._obj_rle = np.zeros(0, np.int64)  # their region in the store
 
     # ------------------------------------------------------------------ parsing
     def _image(self, i: int, im: Any) -> ImageRef:
@@ -184,21 +144,22 @@ class CocoInstances(Source):
             raise AnnotationError(f"{file}: image id {iid} needs a 'file_name' string")
         if not (_is_int(h) and _is_int(w) and h > 0 and w > 0):
             raise AnnotationError(f"{file}: image id {iid} needs positive int height/width")
-        path = Path(self.image_dir) / fname
-        ref = ImageRef(Path(fname).as_posix(), str(path), str(iid), (int(h), int(w)))
-        if not path.is_file():
-            raise _MissingImage(f"{path}: file not found (image id {iid} in {file})", ref)
+        path = os.path.join(self.image_dir, fname)
+        ref = ImageRef(Path(fname).as_posix(), str(Path(path)), str(iid), (int(h), int(w)))
+        if not os.path.isfile(path):
+            raise _MissingImage(f"{ref.path}: file not found (image id {iid} in {file})", ref)
         return ref
 
     def _images(
         self, data: dict[str, Any], bad: BadSampleLog
-    ) -> tuple[dict[int, ImageRef], set[int]]:
-        images: dict[int, ImageRef] = {}
+    ) -> tuple[list[ImageRef], dict[int, int], set[int]]:
+        refs: list[ImageRef] = []
+        rows: dict[int, int] = {}  # image id -> index in refs
         dropped: set[int] = set()
         for i, im in enumerate(data["images"]):
             try:
                 ref = self._image(i, im)
-                if int(ref.image_id) in images or int(ref.image_id) in dropped:
+                if int(ref.image_id) in rows or int(ref.image_id) in dropped:
                     raise AnnotationError(
                         f"{self.annotation_file}: duplicate image id {ref.image_id}"
                     )
@@ -209,8 +170,9 @@ class CocoInstances(Source):
             except DataError as exc:
                 bad.report(exc)
                 continue
-            images[int(ref.image_id)] = ref
-        return images, dropped
+            rows[int(ref.image_id)] = len(refs)
+            refs.append(ref)
+        return refs, rows, dropped
 
     def _categories(self, data: dict[str, Any]) -> dict[int, str]:
         cats: dict[int, str] = {}
@@ -229,109 +191,122 @@ class CocoInstances(Source):
     def _annotations(
         self,
         data: dict[str, Any],
-        images: dict[int, ImageRef],
+        rows: dict[int, int],
         dropped: set[int],
-        bad: BadSampleLog,
-    ) -> dict[int, list[dict[str, Any]]]:
-        file = self.annotation_file
-        per_image: dict[int, list[dict[str, Any]]] = {}
+        errors: list[tuple[int, DataError]],
+    ) -> Annotations:
+        """Structural checks in file order (errors collected with their position)."""
+        file, cats = self.annotation_file, self.categories
+        out = Annotations()
         seen: set[int] = set()
         for i, a in enumerate(data["annotations"]):
-            try:
-                if not isinstance(a, dict) or not _is_int(a.get("id")):
-                    raise AnnotationError(f"{file}: annotations[{i}] needs an integer 'id'")
+            if (
+                type(a) is Row
+            ):  # packed while parsing: ids are ints, iscrowd 0/1, has a segmentation
+                aid, iid, cid, crowd, group, seg = a
+                checked = True
+            elif not isinstance(a, dict) or not _is_int(a.get("id")):
+                errors.append(
+                    (i, AnnotationError(f"{file}: annotations[{i}] needs an integer 'id'"))
+                )
+                continue
+            else:
                 aid, iid, cid = a["id"], a.get("image_id"), a.get("category_id")
-                where = f"{file}: annotation {aid}"
-                crowd = a.get("iscrowd", 0)
-                if aid in seen:
-                    raise AnnotationError(f"{file}: duplicate annotation id {aid}")
-                seen.add(aid)
-                if not _is_int(iid) or not _is_int(cid) or crowd not in (0, 1):
-                    raise AnnotationError(
-                        f"{where}: needs integer 'image_id' and 'category_id' and 'iscrowd' 0 or 1"
-                    )
-                if cid not in self.categories:
-                    raise AnnotationError(f"{where}: unknown category id {cid}")
-                if iid not in images and iid not in dropped:
-                    raise AnnotationError(f"{where}: image id {iid} is not among the images")
-                if "segmentation" not in a:
-                    raise AnnotationError(f"{where}: no 'segmentation'")
-            except DataError as exc:
-                bad.report(exc)
+                crowd, group = a.get("iscrowd", 0), -1
+                seg = a.get("segmentation", _NO_SEGMENTATION)
+                checked = False
+            if aid in seen:
+                errors.append((i, AnnotationError(f"{file}: duplicate annotation id {aid}")))
+                continue
+            seen.add(aid)
+            why = None
+            if not checked and (not _is_int(iid) or not _is_int(cid) or crowd not in (0, 1)):
+                why = "needs integer 'image_id' and 'category_id' and 'iscrowd' 0 or 1"
+            elif cid not in cats:
+                why = f"unknown category id {cid}"
+            elif iid not in rows and iid not in dropped:
+                why = f"image id {iid} is not among the images"
+            elif seg is _NO_SEGMENTATION:
+                why = "no 'segmentation'"
+            if why is not None:
+                errors.append((i, AnnotationError(f"{file}: annotation {aid}: {why}")))
                 continue
             if iid in dropped:  # its image was already reported and skipped
                 continue
-            ref = images[iid]
-            h, w = ref.size or (0, 0)
-            try:
-                rle: Rle | None = segmentation_to_rle(
-                    a["segmentation"], h, w, f"{where} (image {iid})"
-                )
-            except DataError as exc:
-                bad.report(exc)
-                rle = None  # kept: its class still decides Z_c / Z_c'
-            per_image.setdefault(iid, []).append(
-                {"id": aid, "cat": cid, "crowd": bool(crowd), "rle": rle}
-            )
-        return per_image
+            out.add(i, aid, rows[iid], cid, crowd, group, seg)
+        return out
 
     # ------------------------------------------------------------------ scan
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
         if class_set is None:
             raise DataError(f"{self.name}: CocoInstances needs a class set")
-        data = load_coco_json(self.annotation_file)
+        data, packed = _load(self.annotation_file, pack=True)
         self.categories = self._categories(data)
         targets = class_set.resolve(self.categories, source=self.annotation_file, strict=False)
-        images, dropped = self._images(data, bad)
-        per_image = self._annotations(data, images, dropped, bad)
+        refs, rows, dropped = self._images(data, bad)
+        errors: list[tuple[int, DataError]] = []
+        anns = self._annotations(data, rows, dropped, errors)
+        del data, rows
         index = SourceIndex(
             classes=list(dict.fromkeys(targets.values())), categories=list(self.categories.values())
         )
-        self._class_rles, self._object_rles = {}, {}
-        for iid, ref in images.items():
-            anns = per_image.get(iid, [])
-            hits = [a for a in anns if a["cat"] in targets]
-            if not hits:
-                index.backgrounds.append(ref)
-                continue
-            index.naturals.append(ref)  # Z_c' even when every hit turns out unusable
-            rles = {a["id"]: a["rle"] for a in anns if a["rle"] is not None}
-            self._class_rles[ref.image_id] = [a["rle"] for a in hits if a["rle"] is not None]
-            for a in hits:
-                if a["crowd"] or a["rle"] is None:
-                    continue
-                area = float(mask_utils.area(a["rle"]))
-                if area < self.min_area or self._visibility(a["id"], rles) < self.min_visibility:
-                    continue
-                oid = str(a["id"])
-                self._object_rles[oid] = a["rle"]
-                index.objects.append(ObjectRef(ref, oid, self.categories[a["cat"]], area))
+        builder = IndexBuilder(
+            self.annotation_file,
+            refs,
+            anns,
+            packed,
+            self.categories,
+            set(targets),
+            self.min_area,
+            self.min_visibility,
+            errors,
+        )
+        builder.run(index)
+        for _, exc in sorted(errors, key=lambda e: e[0]):
+            bad.report(exc)
+        self._store = builder.store
+        nat = np.frombuffer(builder.nat_ids, dtype=np.int64)
+        n_order = np.argsort(nat, kind="stable")
+        self._nat_ids = nat[n_order].copy()
+        ranges = np.frombuffer(builder.nat_range, dtype=np.int64).reshape(-1, 2)
+        self._nat_range = ranges[n_order].copy()
+        obj = np.frombuffer(builder.obj_ids, dtype=np.int64)
+        o_order = np.argsort(obj, kind="stable")
+        self._obj_ids = obj[o_order].copy()
+        self._obj_rle = np.frombuffer(builder.obj_rle, dtype=np.int64)[o_order].copy()
         return index
 
-    @staticmethod
-    def _visibility(aid: int, rles: dict[int, Rle]) -> float:
-        others = [r for k, r in rles.items() if k != aid]
-        if not others:
-            return 1.0
-        own = rles[aid]
-        covered = mask_utils.merge([own, mask_utils.merge(others)], intersect=True)
-        return 1.0 - float(mask_utils.area(covered)) / max(float(mask_utils.area(own)), 1.0)
-
     # ------------------------------------------------------------------ loading
+    @staticmethod
+    def _find(keys: np.ndarray, key: str) -> int | None:
+        try:
+            v = int(key)
+        except ValueError:
+            return None
+        i = int(np.searchsorted(keys, v))
+        return i if i < len(keys) and int(keys[i]) == v else None
+
     def load_class_mask(self, ref: ImageRef, size: tuple[int, int]) -> Tensor:
-        rles = self._class_rles.get(ref.image_id)
-        if rles is None:
+        row = self._find(self._nat_ids, ref.image_id)
+        if row is None:
             raise MaskError(f"{self.name}: image id {ref.image_id} is not a natural image (Z_c')")
-        if not rles:  # every class region was malformed and skipped: nothing certain to mask
+        lo, hi = (int(v) for v in self._nat_range[row])
+        if lo == hi:  # every class region was malformed and skipped: nothing certain to mask
             raise MaskError(f"{self.name}: image id {ref.image_id} has no valid class region")
-        return _decode(mask_utils.merge(rles))
+        stated = ref.size or size
+        return _decode(mask_utils.merge([self._store.get(s, stated) for s in range(lo, hi)]))
 
     def load_objects(
         self, ref: ImageRef, objects: Sequence[ObjectRef]
     ) -> list[tuple[Tensor, Tensor]]:
         image = self.load_image(ref)
+        size = ref.size or (int(image.shape[1]), int(image.shape[2]))
         out = []
         for obj in objects:
             where = f"{self.annotation_file}: annotation {obj.object_id} (image {ref.image_id})"
-            out.append(crop_to_mask(image, _decode(self._object_rles[obj.object_id]), where))
+            i = self._find(self._obj_ids, obj.object_id)
+            if i is None:
+                raise MaskError(f"{where}: not an object of this source's last scan")
+            rle = self._store.get(int(self._obj_rle[i]), size)
+            out.append(crop_to_mask(image, _decode(rle), where))
         return out

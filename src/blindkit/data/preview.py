@@ -67,11 +67,17 @@ def main(argv: Sequence[str]) -> int:
     p.add_argument("--n", type=int_in_range(1, 1024), default=8, help="columns (8)")
     p.add_argument("--seed", type=int, default=0, help="seed (0)")
     p.add_argument("--split", choices=["train", "val"], default="train")
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="decode every image of the recipe's data first (verify_images: true), so a broken "
+        "image anywhere is reported, not only in the columns drawn",
+    )
     args = p.parse_args(list(argv))
     from blindkit.data.recipe_data import datamodule_from_recipes
 
     try:
-        dm = datamodule_from_recipes(args.config)
+        dm = datamodule_from_recipes(args.config, {"verify_images": True} if args.verify else None)
         if not isinstance(dm, BlindDataModule):
             p.error(f"the recipe's data is {type(dm).__name__}; preview needs a BlindDataModule")
         grid = preview_grid(dm, args.n, args.seed, train=args.split == "train")
@@ -82,4 +88,10 @@ def main(argv: Sequence[str]) -> int:
     print(dm.describe())
     nat = ", natural" if dm.train_naturals is not None else ""
     print(f"wrote {path} (rows: x_c, x_c', M{nat})")
+    if not args.verify:
+        print(
+            "note: only the images drawn were read; --verify decodes them all (images are "
+            "checked when first read in training)",
+            file=sys.stderr,
+        )
     return 0

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import lightning.pytorch as pl
@@ -13,8 +13,14 @@ from blindkit.recipe import RecipeError, load_recipe, merge
 __all__ = ["datamodule_from_recipes"]
 
 
-def datamodule_from_recipes(recipes: Sequence[str]) -> pl.LightningDataModule:
+def datamodule_from_recipes(
+    recipes: Sequence[str], init_args: Mapping[str, Any] | None = None
+) -> pl.LightningDataModule:
     """Merge recipes (later ones win, as ``--config A --config B``) and build their ``data``.
+
+    Args:
+        recipes: recipe files or shipped names.
+        init_args: overrides of the data's ``init_args``, merged last (as ``--data.init_args.K``).
 
     Raises:
         RecipeError: no recipe has a ``data`` section, or it does not parse.
@@ -22,6 +28,8 @@ def datamodule_from_recipes(recipes: Sequence[str]) -> pl.LightningDataModule:
     merged: dict[str, Any] = {}
     for r in recipes:
         merged = merge(merged, load_recipe(r))
+    if init_args:
+        merged = merge(merged, {"data": {"init_args": dict(init_args)}})
     node = merged.get("data")
     where = " + ".join(recipes)
     if not isinstance(node, dict) or "class_path" not in node:
