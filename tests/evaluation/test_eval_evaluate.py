@@ -194,3 +194,19 @@ def test_evaluate_errors_name_the_input(
     assert rc == 2 and "gone.ckpt" in capsys.readouterr().err
     with pytest.raises(EvaluationError, match="exactly one"):
         evaluate(tiny_ckpts["blind"])
+
+
+def test_the_inpainting_radius_is_recorded(
+    tiny_ckpts: dict[str, Path], tiny_overlay_set: Path, tmp_path: Path
+) -> None:
+    """``--inpaint-radius`` moves the Telea/Navier-Stokes rows, so it is in metrics.json and the
+    report beside them."""
+    out = tmp_path / "eval"
+    args = ["evaluate", "--ckpt", str(tiny_ckpts["blind"]), "--overlay-set", str(tiny_overlay_set)]
+    assert blindkit_main([*args, "--out", str(out), "--inpaint-radius", "5"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["methods"]["telea"]["radius_px"] == 5.0
+    assert metrics["methods"]["navier_stokes"]["radius_px"] == 5.0
+    assert "radius_px" not in metrics["methods"]["model"]
+    report = (out / "report.md").read_text()
+    assert "Inpainting radius (`--inpaint-radius`): OpenCV Telea 5 px" in report

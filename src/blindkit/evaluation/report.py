@@ -60,6 +60,15 @@ def _fmt(v: float | None, digits: int = 3) -> str:
     return "n/a" if v is None else f"{v:.{digits}f}"
 
 
+def _radius_lines(methods: dict[str, Any]) -> list[str]:
+    """One line naming the inpainting radius of the mask-given baselines (it moves their rows)."""
+    radii = {m["label"]: m["radius_px"] for m in methods.values() if "radius_px" in m}
+    if not radii:
+        return []
+    shown = ", ".join(f"{label} {r:g} px" for label, r in radii.items())
+    return [f"- Inpainting radius (`--inpaint-radius`): {shown}"]
+
+
 def _label(methods: dict[str, Any], key: str) -> str:
     m = methods[key]
     return f"{m['label']} *({'Mask' if m['uses_mask'] else 'No Mask'})*"
@@ -212,6 +221,7 @@ def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = 
         f"{metrics['data_range'][1]:g} and is capped at {metrics['psnr_cap_db']:g} dB; each "
         "figure is the mean over images of a per-image figure normalised by the region's area; "
         f"images whose region covers < {metrics['min_mask_area']:g} px are skipped (counted).",
+        *_radius_lines(metrics["methods"]),
         "",
     ]
     for cls, c in metrics["classes"].items():

@@ -82,6 +82,9 @@ def _method_table(nets: dict[str, VQVAE2], restorers: list[Restorer]) -> dict[st
     }
     for r in restorers:
         table[r.key] = {"label": r.label, "uses_mask": r.uses_mask, "kind": "baseline"}
+        radius = getattr(r, "radius", None)
+        if isinstance(radius, (int, float)):
+            table[r.key]["radius_px"] = float(radius)  # moves the row: recorded with it
     return table
 
 

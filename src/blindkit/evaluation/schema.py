@@ -69,7 +69,9 @@ METRICS_SCHEMA: dict[str, Any] = {
                 "label": {"type": "string"},
                 "uses_mask": {"type": "boolean"},
                 "kind": {"enum": ["model", "baseline"]},
-            }
+                "radius_px": {"type": "number", "exclusiveMinimum": 0},
+            },
+            required=["label", "uses_mask", "kind"],
         ),
         "probe": _obj(
             {
