@@ -163,31 +163,32 @@ def test_mask_folder_splits_instances_into_cutouts(tmp_path: Path) -> None:
     assert src.list_categories() == ["person"]
 
 
+def _recipe(tmp_path: Path, img: Path, msk: Path, names: list[str], **extra: object) -> Path:
+    """A blind-pairs recipe over the mask folder ``img`` / ``msk``."""
+    import yaml
+
+    path = tmp_path / "r.yaml"
+    source = {
+        "class_path": "mask-folder",
+        "init_args": {"image_dir": str(img), "mask_dir": str(msk), **extra},
+    }
+    data = {
+        "class_path": "blind-pairs",
+        "init_args": {
+            "sources": [source],
+            "class_set": {"class_path": "classes", "init_args": {"names": names}},
+            "image_size": 32,
+        },
+    }
+    path.write_text(yaml.safe_dump({"blindkit_recipe": 1, "data": data}))
+    return path
+
+
 def test_recipe_validate_opens_a_sample_of_the_mask_folder(tmp_path: Path) -> None:
     img, msk = _folder(tmp_path)
 
     def recipe(**extra: object) -> Path:
-        path = tmp_path / "r.yaml"
-        import yaml
-
-        data = {
-            "blindkit_recipe": 1,
-            "data": {
-                "class_path": "blind-pairs",
-                "init_args": {
-                    "sources": [
-                        {
-                            "class_path": "mask-folder",
-                            "init_args": {"image_dir": str(img), "mask_dir": str(msk), **extra},
-                        }
-                    ],
-                    "class_set": {"class_path": "classes", "init_args": {"names": ["person"]}},
-                    "image_size": 32,
-                },
-            },
-        }
-        path.write_text(yaml.safe_dump(data))
-        return path
+        return _recipe(tmp_path, img, msk, ["person"], **extra)
 
     check_recipe([recipe()])
     cv2.imwrite(str(msk / "scene_c_person.png"), np.full((6, 6), 255, np.uint8))
@@ -208,28 +209,5 @@ def test_recipe_validate_opens_a_sample_of_the_mask_folder(tmp_path: Path) -> No
 
 def test_recipe_validate_names_a_misspelt_mask_class(tmp_path: Path) -> None:
     img, msk = _folder(tmp_path)
-    import yaml
-
-    path = tmp_path / "r.yaml"
-    path.write_text(
-        yaml.safe_dump(
-            {
-                "blindkit_recipe": 1,
-                "data": {
-                    "class_path": "blind-pairs",
-                    "init_args": {
-                        "sources": [
-                            {
-                                "class_path": "mask-folder",
-                                "init_args": {"image_dir": str(img), "mask_dir": str(msk)},
-                            }
-                        ],
-                        "class_set": {"class_path": "classes", "init_args": {"names": ["persn"]}},
-                        "image_size": 32,
-                    },
-                },
-            }
-        )
-    )
     with pytest.raises(RecipeError, match=r"'persn' is not a category of the sources; .*person"):
-        check_recipe([path])
+        check_recipe([_recipe(tmp_path, img, msk, ["persn"])])
