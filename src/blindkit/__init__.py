@@ -4,6 +4,7 @@ The method is *Neural Blindness* (a Siamese two-level VQ-VAE-2 trained on image 
 differ only by pasted objects of the target classes). See ``docs/concepts.md``.
 """
 
+import blindkit.components  # noqa: F401  (registers the built-ins, last)
 from blindkit.batch import BlindBatch
 from blindkit.models import VQVAE2, VectorQuantizerEMA
 from blindkit.registry import REGISTRY, get, list_components, load_plugins, register

@@ -6,9 +6,10 @@ group, or the user names local plugin files/folders explicitly (``--plugins`` or
 ``BLINDKIT_PLUGINS`` environment variable). Nothing else is ever imported.
 
 Example:
+    >>> from blindkit.data import ClassSet
     >>> from blindkit.registry import register, get
     >>> @register("class_set", "my-cars")
-    ... class MyCars: ...
+    ... class MyCars(ClassSet): ...
     >>> get("class_set", "my-cars") is MyCars
     True
     >>> REGISTRY.unregister("class_set", "my-cars")
@@ -98,6 +99,29 @@ class Registry:
     def __init__(self) -> None:
         self._entries: dict[tuple[str, str], Entry] = {}
         self._origin_stack: list[str] = []
+        self._bases: dict[str, type] = {}
+
+    def declare_base(self, kind: Kind, base: type) -> None:
+        """Require every class registered as ``kind`` to subclass ``base``.
+
+        The module that defines a base declares it (``data.source`` declares
+        :class:`~blindkit.data.Source` for ``overlay_source`` and ``mask_provider``), so the
+        registry needs no import of its own; Lightning's and torch's bases are declared by
+        :mod:`blindkit.components`. Factories (functions) are not checked.
+        """
+        self._check_kind(kind)
+        self._bases[kind] = base
+        for (k, n), e in self._entries.items():
+            if k == kind:
+                self._check_base(kind, n, e.obj)
+
+    def _check_base(self, kind: str, name: str, obj: Any) -> None:
+        base = self._bases.get(kind)
+        if base is not None and isinstance(obj, type) and not issubclass(obj, base):
+            raise RegistryError(
+                f"{kind} {name!r} ({obj.__module__}.{obj.__qualname__}) must subclass "
+                f"{base.__module__}.{base.__qualname__}"
+            )
 
     @staticmethod
     def _check_kind(kind: str) -> None:
@@ -115,13 +139,15 @@ class Registry:
             The decorator, which returns the object unchanged.
 
         Raises:
-            RegistryError: the kind is unknown or the name is already taken for that kind.
+            RegistryError: the kind is unknown, the name is already taken for that kind, or
+                a class does not subclass the kind's declared base (:meth:`declare_base`).
         """
         self._check_kind(kind)
 
         def decorator(obj: T) -> T:
             key_name = name or obj.__name__  # type: ignore[attr-defined]
             key = (kind, key_name)
+            self._check_base(kind, key_name, obj)
             if key in self._entries:
                 old = self._entries[key]
                 if old.obj is obj:
@@ -174,12 +200,21 @@ class Registry:
         return [e for (_, n), e in self._entries.items() if n == name]
 
     def resolve_class_path(self, value: str) -> str:
-        """Map a short name used as ``class_path`` to its import path; other values pass."""
+        """Map a short name used as ``class_path`` to its import path; other values pass.
+
+        Raises:
+            RegistryError: the short name is registered under several kinds (naming each).
+        """
         if "." in value:
             return value
         matches = self.find(value)
         if len(matches) == 1:
             return matches[0].import_path
+        if len(matches) > 1:
+            found = "; ".join(f"{e.kind} {e.import_path} ({e.origin})" for e in matches)
+            raise RegistryError(
+                f"short name {value!r} is ambiguous: {found}; write the import path instead"
+            )
         return value
 
     def _push_origin(self, origin: str) -> None:
@@ -219,7 +254,10 @@ def load_plugins(
     use_env: bool = True,
     strict: bool = False,
 ) -> list[PluginLoad]:
-    """Import the built-in components, declared entry points, and plugin paths the user named.
+    """Import the declared entry points and the plugin paths the user named.
+
+    The built-ins are registered by ``import blindkit`` (:mod:`blindkit.components`), so this
+    module imports nothing of blindkit's and is a leaf of the import graph.
 
     A plugin that fails to import is reported (name and cause) and does not stop the others.
 
@@ -232,8 +270,6 @@ def load_plugins(
     Returns:
         One :class:`PluginLoad` per plugin tried.
     """
-    import blindkit.components  # noqa: F401  (registers the built-ins)
-
     results: list[PluginLoad] = []
     for ep in _iter_entry_points(entry_point_group):
         source = f"plugin:{ep.name} ({ep.value})"

@@ -5,6 +5,7 @@ from importlib.metadata import EntryPoint
 import pytest
 
 import blindkit.registry as reg
+from blindkit.data import ClassSet
 from blindkit.registry import REGISTRY, RegistryError, load_plugins
 
 
@@ -28,12 +29,12 @@ def test_builtins_are_registered():
 
 def test_duplicate_names_raise(clean_registry):
     @clean_registry.register("class_set", "dup-test")
-    class A: ...
+    class A(ClassSet): ...
 
     with pytest.raises(RegistryError, match="duplicate class_set name 'dup-test'"):
 
         @clean_registry.register("class_set", "dup-test")
-        class B: ...
+        class B(ClassSet): ...
 
 
 def test_unknown_name_lists_valid_ones(clean_registry):
@@ -55,9 +56,10 @@ def _write_plugin(tmp_path, name, body):
 
 def test_entry_point_and_path_plugins_and_failures(tmp_path, monkeypatch, clean_registry):
     good = _write_plugin(tmp_path, "bk_good_plugin", """
+        from blindkit.data import ClassSet
         from blindkit.registry import register
         @register("class_set", "ep-cars")
-        class EpCars: ...
+        class EpCars(ClassSet): ...
     """)
     _write_plugin(tmp_path, "bk_bad_plugin", "raise RuntimeError('boom at import')\n")
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -67,9 +69,10 @@ def test_entry_point_and_path_plugins_and_failures(tmp_path, monkeypatch, clean_
     ]
     monkeypatch.setattr(reg, "_iter_entry_points", lambda group: eps)
     local = _write_plugin(tmp_path, "bk_local_plugin", """
+        from blindkit.downstream import DownstreamTask
         from blindkit.registry import register
         @register("downstream_task", "local-task")
-        class LocalTask: ...
+        class LocalTask(DownstreamTask): ...
     """)
     with pytest.warns(UserWarning, match=r"bad from plugin:bad .*RuntimeError: boom at import"):
         results = load_plugins([local], use_env=False)
@@ -109,3 +112,39 @@ def test_cli_refuses_a_plugins_path_that_does_not_exist(tmp_path, capsys):
     assert main(["--plugins", str(tmp_path / "nope.py"), "plugins", "list"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "nope.py: no such file or folder" in err
+
+
+def test_a_class_of_the_wrong_base_is_refused_at_registration() -> None:
+    from blindkit.registry import REGISTRY, RegistryError
+
+    class NotASource:
+        pass
+
+    with pytest.raises(RegistryError, match=r"overlay_source 'bad-src' .* must subclass .*Source"):
+        REGISTRY.register("overlay_source", "bad-src")(NotASource)
+    assert not REGISTRY.find("bad-src")
+    with pytest.raises(RegistryError, match=r"must subclass lightning.*LightningDataModule"):
+        REGISTRY.register("datamodule", "bad-dm")(NotASource)
+
+
+def test_an_ambiguous_short_name_names_both_candidates() -> None:
+    from blindkit.data import ClassSet
+    from blindkit.data.source import Source
+    from blindkit.registry import REGISTRY, RegistryError
+
+    class Twin(ClassSet):
+        pass
+
+    class TwinSource(Source):
+        def scan(self, class_set, bad):  # pragma: no cover
+            raise NotImplementedError
+
+    REGISTRY.register("class_set", "twin")(Twin)
+    REGISTRY.register("overlay_source", "twin")(TwinSource)
+    try:
+        ambiguous = r"'twin' is ambiguous: class_set .*Twin.*; overlay_source .*TwinSource"
+        with pytest.raises(RegistryError, match=ambiguous):
+            REGISTRY.resolve_class_path("twin")
+    finally:
+        REGISTRY.unregister("class_set", "twin")
+        REGISTRY.unregister("overlay_source", "twin")

@@ -23,7 +23,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 
 from blindkit.data.errors import ClassSetError
-from blindkit.registry import register
+from blindkit.registry import REGISTRY, register
 
 __all__ = [
     "GROUPS",
@@ -237,3 +237,6 @@ class Cutlery(ClassSet):
 
     def __init__(self) -> None:
         super().__init__(groups=["cutlery"], name="cutlery")
+
+
+REGISTRY.declare_base("class_set", ClassSet)  # checked when each class set is registered

@@ -28,6 +28,7 @@ from torch import Tensor
 from blindkit.data.class_sets import ClassSet
 from blindkit.data.errors import BadImageError, DataError, MaskError
 from blindkit.data.io import read_image
+from blindkit.registry import REGISTRY
 
 __all__ = [
     "BadSampleLog",
@@ -294,3 +295,8 @@ def relative_key(path: str | os.PathLike[str], root: str | os.PathLike[str]) -> 
 def empty_mask(size: tuple[int, int]) -> Tensor:
     """A ``(1, H, W)`` zero mask."""
     return torch.zeros(1, *size)
+
+
+# Every overlay source and mask provider is a Source (checked when it is registered).
+REGISTRY.declare_base("overlay_source", Source)
+REGISTRY.declare_base("mask_provider", Source)

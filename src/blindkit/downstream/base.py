@@ -32,6 +32,7 @@ from torch import Tensor, nn
 
 from blindkit.checkpoint import load_vqvae
 from blindkit.models.vqvae2 import LatentEncoder
+from blindkit.registry import REGISTRY
 
 __all__ = ["DownstreamTask", "load_encoder", "probe_channels"]
 
@@ -163,3 +164,6 @@ class DownstreamTask(pl.LightningModule):
 
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         self.compute_loss(batch, "test")
+
+
+REGISTRY.declare_base("downstream_task", DownstreamTask)  # checked at registration
