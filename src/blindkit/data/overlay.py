@@ -1,4 +1,4 @@
-"""The overlay function O(z_c, z_c', M) of §III-B, batched on the device with kornia.
+"""The overlay function O(z_c, z_c', M) of §III-B, batched on the device.
 
 For each background x_c the :class:`Overlay` module picks ``k`` cut-outs from a bank, warps
 each with its own random affine transform (scale relative to the background, rotation,
@@ -7,11 +7,17 @@ alpha-composites it::
 
     x_c' = x_c * (1 - M) + o * M
 
-All objects of a batch are warped by **one** ``kornia.geometry.warp_affine`` call with one
-batched matrix; colour and alpha travel through the same call (premultiplied), so image and
-mask get exactly the same transform. The module is pure tensor code: the same forward runs on
-CPU and GPU, with random parameters drawn from a CPU :class:`torch.Generator` so a seed gives
-the same overlays on either device, and every call draws new ones.
+Only each object's destination box is warped and blended ("crop and paste"), not the whole
+canvas: the boxes are planned on the host from the drawn parameters (the extent of the warped
+cut-out canvas, clipped to the image), objects of one slot are grouped by box size, and each
+group is warped by **one** ``grid_sample`` call on padded crops of the group's largest box,
+then blended into the canvas by one gather and one scatter of those crops. Colour and alpha
+travel through the same call (premultiplied), so image and mask get exactly the same
+transform. The output equals warping and blending whole canvases (checked to 1/255 in
+``tests/data/test_overlay_crop.py``) at a fraction of the work. The module is pure tensor
+code: the same forward runs on CPU and GPU, with random parameters drawn from a CPU
+:class:`torch.Generator` so a seed gives the same overlays on either device, and every call
+draws new ones.
 
 Example:
     >>> import torch
@@ -28,10 +34,12 @@ import math
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from kornia.enhance import adjust_hue, adjust_saturation
 from kornia.filters import gaussian_blur2d
-from kornia.geometry.transform import warp_affine
 from torch import Tensor, nn
+
+from blindkit.data.overlay_plan import CropGroup, plan_crops
 
 __all__ = ["Overlay", "OverlayOutput", "OverlayParams", "affine_matrices", "mask_boxes"]
 
@@ -264,29 +272,64 @@ class Overlay(nn.Module):
             rgb = adjust_hue(rgb, factors[:, 3] * 2 * math.pi)
         return rgb.clamp(0, 1)
 
-    def _composite(
-        self, image: Tensor, valid: Tensor, premult: Tensor, soft: Tensor, on: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]:
-        """Paste the warped objects slot by slot: each slot is one vectorised step."""
-        b, kk = valid.shape
-        if kk == 1 and bool(valid.all()):  # the common case: one object each, no indexing
-            return torch.addcmul(premult, image, 1 - soft), soft, on.to(image.dtype)
-        out, keep, mask = (
-            image.clone(),
-            torch.ones_like(image[:, :1]),
-            torch.zeros_like(image[:, :1]),
+    def _paste(
+        self,
+        canvases: tuple[Tensor, Tensor, Tensor, Tensor],
+        src: Tensor,
+        group: CropGroup,
+        first: bool,
+    ) -> None:
+        """Warp one group of objects into crops and blend them into the canvases in place.
+
+        ``canvases`` are ``(out, soft_mask, mask, boxes)``; ``first`` says no earlier slot
+        wrote these images (their masks are still zero there).
+        """
+        out, soft_c, mask_c, boxes = canvases
+        dev, dt = out.device, out.dtype
+        h, w = out.shape[-2:]
+        n, sh, sw = len(group.objects), group.height, group.width
+        host = torch.tensor(group.ints, dtype=torch.long).to(dev, non_blocking=True)
+        obj, rows, oy, ox, slot = host.unbind(1)
+        # Sampling grid: crop pixel (u, v) -> normalised cut-out coordinates, one matmul.
+        u = torch.arange(sw, device=dev, dtype=dt).repeat(sh)
+        v = torch.arange(sh, device=dev, dtype=dt).repeat_interleave(sw)
+        base = torch.stack([u, v, torch.ones_like(u)], 1)
+        grid = (base @ group.coeffs.to(dev, dt).transpose(1, 2)).view(n, sh, sw, 2)
+        warped = F.grid_sample(
+            src[obj], grid, mode="bilinear", padding_mode="zeros", align_corners=True
         )
-        pos = torch.cumsum(valid.reshape(-1), 0).reshape(b, kk) - 1  # row of each slot in `soft`
-        for j in range(kk):  # K slots (a handful), each over the whole batch
-            rows = valid[:, j].nonzero().squeeze(1)
-            if rows.numel() == 0:
-                continue
-            src = pos[rows, j]
-            s = soft[src]
-            out[rows] = torch.addcmul(premult[src], out[rows], 1 - s)
-            keep[rows] = keep[rows] * (1 - s)
-            mask[rows] = torch.maximum(mask[rows], on[src].to(image.dtype))
-        return out, 1 - keep, mask
+        premult, a = warped[:, :3], warped[:, 3:]
+        on = a > self.binary_threshold  # where each object contributes
+        soft = a
+        if self.feather > 0:  # zero padding of the crop = the canvas (support inside the crop)
+            ks = 2 * math.ceil(3 * self.feather) + 1
+            blurred = gaussian_blur2d(a, (ks, ks), (self.feather, self.feather), "constant")
+            soft = torch.minimum(a, blurred)  # fades inward, never grows past the object
+        if self.binary_threshold > 0:
+            soft = soft * on
+        if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
+            premult = premult * (soft / a.clamp_min(1e-6))
+        # Flat indices of every crop pixel in the (B, 1, H, W) and (B, 3, H, W) canvases.
+        pix = (torch.arange(sh, device=dev) * w).view(sh, 1) + torch.arange(sw, device=dev)
+        plane = (rows * (h * w) + oy * w + ox).view(n, 1, 1) + pix
+        chan = torch.arange(3, device=dev).view(1, 3, 1, 1) * (h * w)
+        idx3 = ((rows * (3 * h * w) + oy * w + ox).view(n, 1, 1, 1) + chan + pix).reshape(-1)
+        idx1 = plane.reshape(-1)
+        flat = out.view(-1)
+        bg = flat.index_select(0, idx3).view(n, 3, sh, sw)
+        flat.index_copy_(0, idx3, torch.addcmul(premult, bg, 1 - soft).reshape(-1))
+        soft_flat, mask_flat, on_f = soft_c.view(-1), mask_c.view(-1), on.to(dt)
+        if first:
+            soft_flat.index_copy_(0, idx1, soft.reshape(-1))
+            mask_flat.index_copy_(0, idx1, on_f.reshape(-1))
+        else:
+            prev = soft_flat.index_select(0, idx1).view_as(soft)
+            soft_flat.index_copy_(0, idx1, (1 - (1 - prev) * (1 - soft)).reshape(-1))
+            prev = mask_flat.index_select(0, idx1).view_as(on_f)
+            mask_flat.index_copy_(0, idx1, torch.maximum(prev, on_f).reshape(-1))
+        crop_boxes = mask_boxes(on)
+        shift = torch.stack([ox, oy, ox, oy], 1).to(dt)
+        boxes[rows, slot] = torch.where(crop_boxes >= 0, crop_boxes + shift, crop_boxes)
 
     def forward(
         self,
@@ -322,37 +365,26 @@ class Overlay(nn.Module):
         dev, dt = image.device, image.dtype
         p = self.sample(b, n, (h, w), generator)
         valid = p.index >= 0
+        out = image.clone()
+        soft_mask, mask = torch.zeros_like(image[:, :1]), torch.zeros_like(image[:, :1])
+        boxes = torch.full((b, self.k_max, 4), -1.0, device=dev, dtype=dt)
+        if not bool(valid.any()):
+            return OverlayOutput(out, mask, soft_mask, boxes, p)
         sel = p.index[valid].to(dev)
         rgb, alpha = cutouts[sel].to(dt), cutout_masks[sel].to(dt)
         if cutouts.dtype == torch.uint8:
             rgb = rgb / 255.0
         if cutout_masks.dtype == torch.uint8:
             alpha = alpha / 255.0
-        if any(v > 0 for v in self.jitter) and rgb.shape[0]:
+        if any(v > 0 for v in self.jitter):
             rgb = self._colour(rgb, alpha, p.jitter[valid].to(dev, dt))
-        zoom = p.scale[valid] * (min(h, w) / max(ch, cw))
-        mats = affine_matrices(zoom, p.angle[valid], p.center[valid], p.flip[valid], (ch, cw))
-        warped = warp_affine(
-            torch.cat([rgb * alpha, alpha], dim=1),
-            mats.to(dev, dt),
-            dsize=(h, w),
-            mode="bilinear",
-            padding_mode="zeros",
-            align_corners=True,
+        src = torch.cat([rgb * alpha, alpha], dim=1)
+        zoom = p.scale[valid].double() * (min(h, w) / max(ch, cw))
+        mats = affine_matrices(
+            zoom, p.angle[valid].double(), p.center[valid].double(), p.flip[valid], (ch, cw)
         )
-        premult, a = warped[:, :3], warped[:, 3:]
-        on = a > self.binary_threshold  # where each object contributes
-        soft = a
-        if self.feather > 0:
-            ks = 2 * math.ceil(3 * self.feather) + 1
-            blurred = gaussian_blur2d(a, (ks, ks), (self.feather, self.feather), "constant")
-            soft = torch.minimum(a, blurred)  # fades inward, never grows past the object
-        if self.binary_threshold > 0:
-            soft = soft * on
-        if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
-            premult = premult * (soft / a.clamp_min(1e-6))
-        out, soft_mask, mask = self._composite(image, valid.to(dev), premult, soft, on)
-        boxes = torch.full((b, self.k_max, 4), -1.0, device=dev, dtype=dt)
-        if sel.numel():
-            boxes[valid.to(dev)] = mask_boxes(on)
+        canvases = (out, soft_mask, mask, boxes)
+        for j, groups in enumerate(plan_crops(mats, valid, (ch, cw), (h, w))):
+            for group in groups:
+                self._paste(canvases, src, group, first=j == 0)
         return OverlayOutput(out, mask, soft_mask, boxes, p)
