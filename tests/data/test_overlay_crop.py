@@ -151,15 +151,17 @@ def test_plan_keeps_every_support_inside_its_crop() -> None:
         torch.ones(len(mats), 1, 16, 16), mats.float(), (40, 48), align_corners=True
     )
     seen = []
-    for j, groups in enumerate(plan):
-        for g in groups:
-            for i, _b, y0, x0, slot in g.ints:
-                assert slot == j and 0 <= y0 <= 40 - g.height and 0 <= x0 <= 48 - g.width
-                outside = warped[i, 0].clone()
-                outside[y0 : y0 + g.height, x0 : x0 + g.width] = 0
-                assert outside.max() < 1e-4  # nothing of the object lies outside its crop
-                seen.append(i)
-    assert len(plan) == 3 and len(set(seen)) == len(seen) == int(
-        (warped.amax((1, 2, 3)) > 1e-4).sum()
-    )
-    assert max(len(groups) for groups in plan) > 1  # a low group cost splits by size
+    for s0, s1, gh, gw, first in plan.groups:
+        for i, (b, slot, x0, y0, off1, off3) in zip(
+            plan.order[s0:s1].tolist(), plan.ints[s0:s1].tolist(), strict=True
+        ):
+            assert first == (slot == 0) and valid[b, slot]
+            assert 0 <= y0 <= 40 - gh and 0 <= x0 <= 48 - gw
+            assert off1 == b * 40 * 48 + y0 * 48 + x0 and off3 == b * 3 * 40 * 48 + y0 * 48 + x0
+            outside = warped[i, 0].clone()
+            outside[y0 : y0 + gh, x0 : x0 + gw] = 0
+            assert outside.max() < 1e-4  # nothing of the object lies outside its crop
+            seen.append(i)
+        assert len({slot for _, slot, *_ in plan.ints[s0:s1].tolist()}) == 1  # one slot a group
+    assert len(set(seen)) == len(seen) == int((warped.amax((1, 2, 3)) > 1e-4).sum())
+    assert len(plan.groups) > 3  # a low group cost splits slots by size

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -39,7 +40,7 @@ from kornia.enhance import adjust_hue, adjust_saturation
 from kornia.filters import gaussian_blur2d
 from torch import Tensor, nn
 
-from blindkit.data.overlay_plan import CropGroup, plan_crops
+from blindkit.data.overlay_plan import plan_crops
 
 __all__ = ["Overlay", "OverlayOutput", "OverlayParams", "affine_matrices", "mask_boxes"]
 
@@ -145,6 +146,24 @@ def mask_boxes(masks: Tensor, threshold: float = 0.0) -> Tensor:
     boxes = torch.stack([x0, y0, x1, y1], dim=1).float()
     empty = ~cols.any(dim=1)
     return torch.where(empty.unsqueeze(1), torch.full_like(boxes, -1.0), boxes)
+
+
+_GroupSpec = tuple[int, int, int, int, bool]
+
+
+class _DevicePlan(NamedTuple):
+    ints: Tensor  # CropPlan.ints on the device
+    coeffs: Tensor  # CropPlan.coeffs on the device, in the image dtype
+    chan: Tensor  # (1, 3, 1, 1) channel offsets of a flattened (B, 3, H, W) canvas
+
+
+def _first_last(rows: Tensor, cols: Tensor) -> Tensor:
+    """``(n, 4)`` boxes ``x0, y0, x1, y1`` of boolean row / column profiles; ``-1`` if empty."""
+    x0, y0 = cols.byte().argmax(1), rows.byte().argmax(1)
+    x1 = cols.shape[1] - cols.flip(1).byte().argmax(1)
+    y1 = rows.shape[1] - rows.flip(1).byte().argmax(1)
+    boxes = torch.stack([x0, y0, x1, y1], 1).float()
+    return torch.where(cols.any(1, keepdim=True), boxes, torch.full_like(boxes, -1.0))
 
 
 class Overlay(nn.Module):
@@ -272,36 +291,47 @@ class Overlay(nn.Module):
             rgb = adjust_hue(rgb, factors[:, 3] * 2 * math.pi)
         return rgb.clamp(0, 1)
 
+    def _sources(self, rgb: Tensor, alpha: Tensor, jitter: Tensor, dt: torch.dtype) -> Tensor:
+        """``(n, 4, h, w)`` premultiplied colour and alpha of the picked cut-outs, in ``dt``."""
+        if rgb.dtype == alpha.dtype:  # one conversion for both
+            src = torch.cat([rgb, alpha], 1).to(dt)
+            if rgb.dtype == torch.uint8:
+                src = src.mul_(1.0 / 255.0)
+        else:
+            src = torch.cat(
+                [t.to(dt) / 255.0 if t.dtype == torch.uint8 else t.to(dt) for t in (rgb, alpha)],
+                1,
+            )
+        if any(v > 0 for v in self.jitter):
+            rgb = self._colour(src[:, :3], src[:, 3:], jitter.to(src.device, dt))
+            return torch.cat([rgb * src[:, 3:], src[:, 3:]], 1)
+        src[:, :3] *= src[:, 3:]
+        return src
+
     def _paste(
-        self,
-        canvases: tuple[Tensor, Tensor, Tensor, Tensor],
-        src: Tensor,
-        group: CropGroup,
-        first: bool,
+        self, canvases: tuple[Tensor, ...], src: Tensor, plan: _DevicePlan, group: _GroupSpec
     ) -> None:
         """Warp one group of objects into crops and blend them into the canvases in place.
 
-        ``canvases`` are ``(out, soft_mask, mask, boxes)``; ``first`` says no earlier slot
-        wrote these images (their masks are still zero there).
+        ``canvases`` are ``(out, soft_mask, mask, rows_on, cols_on)``: the last two collect,
+        per listed object, which crop rows and columns it covers (for its box).
         """
-        out, soft_c, mask_c, boxes = canvases
+        out, soft_c, mask_c, rows_on, cols_on = canvases
+        s0, s1, sh, sw, first = group
         dev, dt = out.device, out.dtype
-        h, w = out.shape[-2:]
-        n, sh, sw = len(group.objects), group.height, group.width
-        host = torch.tensor(group.ints, dtype=torch.long).to(dev, non_blocking=True)
-        obj, rows, oy, ox, slot = host.unbind(1)
-        # Sampling grid: crop pixel (u, v) -> normalised cut-out coordinates, one matmul.
-        u = torch.arange(sw, device=dev, dtype=dt).repeat(sh)
-        v = torch.arange(sh, device=dev, dtype=dt).repeat_interleave(sw)
-        base = torch.stack([u, v, torch.ones_like(u)], 1)
-        grid = (base @ group.coeffs.to(dev, dt).transpose(1, 2)).view(n, sh, sw, 2)
+        n, w = s1 - s0, out.shape[-1]
+        # grid[..., k] = c0 u + c1 v + c2 for crop pixel (u, v): two broadcast multiply-adds.
+        c = plan.coeffs[s0:s1].unsqueeze(1).unsqueeze(1)  # (n, 1, 1, 2, 3)
+        u = torch.arange(sw, device=dev, dtype=dt).view(1, 1, sw, 1)
+        v = torch.arange(sh, device=dev, dtype=dt).view(1, sh, 1, 1)
+        grid = torch.addcmul(torch.addcmul(c[..., 2], c[..., 1], v), c[..., 0], u)
         warped = F.grid_sample(
-            src[obj], grid, mode="bilinear", padding_mode="zeros", align_corners=True
+            src[s0:s1], grid, mode="bilinear", padding_mode="zeros", align_corners=True
         )
         premult, a = warped[:, :3], warped[:, 3:]
         on = a > self.binary_threshold  # where each object contributes
         soft = a
-        if self.feather > 0:  # zero padding of the crop = the canvas (support inside the crop)
+        if self.feather > 0:  # the crop holds the whole support: its zero padding is exact
             ks = 2 * math.ceil(3 * self.feather) + 1
             blurred = gaussian_blur2d(a, (ks, ks), (self.feather, self.feather), "constant")
             soft = torch.minimum(a, blurred)  # fades inward, never grows past the object
@@ -309,27 +339,24 @@ class Overlay(nn.Module):
             soft = soft * on
         if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
             premult = premult * (soft / a.clamp_min(1e-6))
-        # Flat indices of every crop pixel in the (B, 1, H, W) and (B, 3, H, W) canvases.
-        pix = (torch.arange(sh, device=dev) * w).view(sh, 1) + torch.arange(sw, device=dev)
-        plane = (rows * (h * w) + oy * w + ox).view(n, 1, 1) + pix
-        chan = torch.arange(3, device=dev).view(1, 3, 1, 1) * (h * w)
-        idx3 = ((rows * (3 * h * w) + oy * w + ox).view(n, 1, 1, 1) + chan + pix).reshape(-1)
-        idx1 = plane.reshape(-1)
+        # Flat indices of the crop pixels in the (B, 1, H, W) and (B, 3, H, W) canvases.
+        pix = torch.arange(sh, device=dev).view(sh, 1) * w + torch.arange(sw, device=dev)
+        idx1 = (plan.ints[s0:s1, 4].view(n, 1, 1) + pix).view(-1)
+        idx3 = (plan.ints[s0:s1, 5].view(n, 1, 1, 1) + (plan.chan + pix)).view(-1)
         flat = out.view(-1)
         bg = flat.index_select(0, idx3).view(n, 3, sh, sw)
-        flat.index_copy_(0, idx3, torch.addcmul(premult, bg, 1 - soft).reshape(-1))
+        flat.index_copy_(0, idx3, torch.addcmul(premult, bg, 1 - soft).view(-1))
         soft_flat, mask_flat, on_f = soft_c.view(-1), mask_c.view(-1), on.to(dt)
-        if first:
+        if first:  # nothing pasted here yet: the canvases hold zeros
             soft_flat.index_copy_(0, idx1, soft.reshape(-1))
-            mask_flat.index_copy_(0, idx1, on_f.reshape(-1))
+            mask_flat.index_copy_(0, idx1, on_f.view(-1))
         else:
             prev = soft_flat.index_select(0, idx1).view_as(soft)
-            soft_flat.index_copy_(0, idx1, (1 - (1 - prev) * (1 - soft)).reshape(-1))
+            soft_flat.index_copy_(0, idx1, (1 - (1 - prev) * (1 - soft)).view(-1))
             prev = mask_flat.index_select(0, idx1).view_as(on_f)
-            mask_flat.index_copy_(0, idx1, torch.maximum(prev, on_f).reshape(-1))
-        crop_boxes = mask_boxes(on)
-        shift = torch.stack([ox, oy, ox, oy], 1).to(dt)
-        boxes[rows, slot] = torch.where(crop_boxes >= 0, crop_boxes + shift, crop_boxes)
+            mask_flat.index_copy_(0, idx1, torch.maximum(prev, on_f).view(-1))
+        rows_on[s0:s1, :sh] = on[:, 0].any(2)
+        cols_on[s0:s1, :sw] = on[:, 0].any(1)
 
     def forward(
         self,
@@ -368,23 +395,24 @@ class Overlay(nn.Module):
         out = image.clone()
         soft_mask, mask = torch.zeros_like(image[:, :1]), torch.zeros_like(image[:, :1])
         boxes = torch.full((b, self.k_max, 4), -1.0, device=dev, dtype=dt)
-        if not bool(valid.any()):
-            return OverlayOutput(out, mask, soft_mask, boxes, p)
-        sel = p.index[valid].to(dev)
-        rgb, alpha = cutouts[sel].to(dt), cutout_masks[sel].to(dt)
-        if cutouts.dtype == torch.uint8:
-            rgb = rgb / 255.0
-        if cutout_masks.dtype == torch.uint8:
-            alpha = alpha / 255.0
-        if any(v > 0 for v in self.jitter):
-            rgb = self._colour(rgb, alpha, p.jitter[valid].to(dev, dt))
-        src = torch.cat([rgb * alpha, alpha], dim=1)
         zoom = p.scale[valid].double() * (min(h, w) / max(ch, cw))
         mats = affine_matrices(
             zoom, p.angle[valid].double(), p.center[valid].double(), p.flip[valid], (ch, cw)
         )
-        canvases = (out, soft_mask, mask, boxes)
-        for j, groups in enumerate(plan_crops(mats, valid, (ch, cw), (h, w))):
-            for group in groups:
-                self._paste(canvases, src, group, first=j == 0)
+        plan = plan_crops(mats, valid, (ch, cw), (h, w))
+        if not plan.groups:  # no object, or all off the image
+            return OverlayOutput(out, mask, soft_mask, boxes, p)
+        sel = p.index[valid][plan.order].to(dev, non_blocking=True)  # in the plan's order
+        src = self._sources(cutouts[sel], cutout_masks[sel], p.jitter[valid][plan.order], dt)
+        ints = plan.ints.to(dev, non_blocking=True)
+        chan = torch.arange(3, device=dev).view(1, 3, 1, 1) * (h * w)
+        dplan = _DevicePlan(ints, plan.coeffs.to(dev, dt), chan)
+        rows_on = torch.zeros(len(sel), h, dtype=torch.bool, device=dev)
+        cols_on = torch.zeros(len(sel), w, dtype=torch.bool, device=dev)
+        canvases = (out, soft_mask, mask, rows_on, cols_on)
+        for group in plan.groups:
+            self._paste(canvases, src, dplan, group)
+        crop = _first_last(rows_on, cols_on)  # (m, 4) in crop pixels, -1 if empty
+        shift = ints[:, 2:4].repeat(1, 2).to(dt)
+        boxes[ints[:, 0], ints[:, 1]] = torch.where(crop >= 0, crop + shift, crop)
         return OverlayOutput(out, mask, soft_mask, boxes, p)

@@ -13,28 +13,34 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["CropGroup", "plan_crops"]
+__all__ = ["GROUP_COST_PX", "CropPlan", "plan_crops"]
 
 
-# One more crop group costs about as much as blending this many more crop pixels (a dozen
-# small tensor ops against per-pixel work; measured on a 2-core CPU, see docs/benchmarks.md).
-_GROUP_COST_PX = 4096
+# One more crop group costs about as much as warping and blending this many more crop pixels
+# (some twenty small tensor ops against the per-pixel work; measured on a 2-core CPU at batch
+# 64, 128 and 256 px: docs/benchmarks.md).
+GROUP_COST_PX = 12_000
 
 
 @dataclass
-class CropGroup:
-    """Objects of one slot warped together on crops of one size (``height`` x ``width``).
+class CropPlan:
+    """Where each object's crop lies and which objects are warped together.
 
-    ``ints`` holds one ``[object, image, crop y0, crop x0, slot]`` row per object (the object
-    indexes the valid objects in row-major order); ``coeffs`` ``(n, 2, 3)`` maps crop pixels
-    ``(u, v, 1)`` to ``grid_sample``'s normalised cut-out coordinates.
+    Objects are listed in group order. Attributes:
+        order: ``(n,)`` index of each listed object among the valid objects (row-major).
+        ints: ``(n, 6)`` int64 per object: image, slot, crop x0, crop y0, the crop origin's
+            offset in a flattened ``(B, 1, H, W)`` canvas and in a ``(B, 3, H, W)`` one.
+        coeffs: ``(n, 2, 3)`` float64; row ``k`` gives grid coordinate ``k`` (``grid_sample``'s
+            normalised cut-out x, y) of crop pixel ``(u, v)`` as ``c0 u + c1 v + c2``.
+        groups: ``(start, stop, height, width, first)`` per group: a run of the listed
+            objects, all from one slot, warped on ``height x width`` crops; ``first`` when
+            the slot is the first (no earlier object in these images).
     """
 
-    objects: list[int]
-    ints: list[list[int]]
-    height: int
-    width: int
+    order: Tensor
+    ints: Tensor
     coeffs: Tensor
+    groups: list[tuple[int, int, int, int, bool]]
 
 
 def _partition(areas: list[tuple[int, int]], cost_px: int) -> list[tuple[int, int]]:
@@ -68,23 +74,22 @@ def plan_crops(
     valid: Tensor,
     src_size: tuple[int, int],
     dst_size: tuple[int, int],
-    cost_px: int = _GROUP_COST_PX,
-) -> list[list[CropGroup]]:
+    cost_px: int = GROUP_COST_PX,
+) -> CropPlan:
     """Plan, on the host, where each object's crop lies and which objects share a warp.
+
+    An object's box is the extent of its warped cut-out canvas (where bilinear sampling can be
+    non-zero), clipped to the image. Objects of one slot are sorted by box area and split into
+    runs (:func:`_partition`); within a run every crop has the run's largest box size, is
+    placed over the object's box and shifted to stay inside the image, so it holds the
+    object's whole visible support. Objects entirely off the image are left out.
 
     Args:
         mats: ``(n, 2, 3)`` cut-out-to-background matrices of the valid objects (CPU).
         valid: ``(B, K)`` which slots hold an object (CPU); ``n = valid.sum()``.
         src_size: ``(h, w)`` of the cut-out canvases.
         dst_size: ``(H, W)`` of the backgrounds.
-        cost_px: the cost of one more group in crop pixels.
-
-    Returns:
-        For each slot, its groups. An object's crop is the box of its warped canvas (where
-        bilinear sampling can be non-zero), clipped to the image; within a group every crop
-        is the group's largest box, placed over the object's box and shifted to stay inside
-        the image, so a crop holds the object's whole visible support. Objects entirely off
-        the image are in no group.
+        cost_px: the cost of one more group, in crop pixels.
     """
     (ch, cw), (h, w) = src_size, dst_size
     mats = mats.double()
@@ -93,37 +98,36 @@ def plan_crops(
     )
     pts = mats @ corners.t()  # (n, 2, 4) destination corners of the sampling support
     lo = torch.floor(pts.amin(2) - 0.01).clamp(min=0)
-    hi = (torch.floor(pts.amax(2) + 0.01) + 1).clamp(max=torch.tensor([w, h], dtype=mats.dtype))
-    x0, y0 = lo.long().unbind(1)
-    size = (hi - lo).clamp(min=0).long()
+    hi = torch.minimum(torch.floor(pts.amax(2) + 0.01) + 1, torch.tensor([w, h], dtype=mats.dtype))
+    size = (hi - lo).clamp(min=0)
     slots = valid.nonzero()  # (n, 2): image, slot, in the row-major order of the objects
-    info = torch.stack([x0, y0, size[:, 0], size[:, 1], slots[:, 0], slots[:, 1]], 1).tolist()
-    # Inverse maps, normalised as grid_sample reads them (align_corners=True).
-    a_inv = torch.linalg.inv(mats[:, :, :2])
-    norm = torch.tensor([2.0 / max(cw - 1, 1), 2.0 / max(ch - 1, 1)], dtype=mats.dtype)
-    lin = a_inv * norm.view(1, 2, 1)
-    off = -(lin @ mats[:, :, 2:]).squeeze(2) - 1.0
-    plan: list[list[CropGroup]] = [[] for _ in range(valid.shape[1])]
+    info = torch.cat([lo, size, slots.to(mats.dtype)], 1).long().tolist()
     by_slot: dict[int, list[int]] = {}
-    for i, row in enumerate(info):
-        if row[2] > 0 and row[3] > 0:
-            by_slot.setdefault(row[5], []).append(i)
+    for i, (_, _, bw, bh, _, j) in enumerate(info):
+        if bw > 0 and bh > 0:
+            by_slot.setdefault(j, []).append(i)
+    order: list[int] = []
+    rows: list[list[int]] = []
+    groups: list[tuple[int, int, int, int, bool]] = []
     for j, objs in sorted(by_slot.items()):
         objs.sort(key=lambda i: -info[i][2] * info[i][3])
-        hw = [(info[i][3], info[i][2]) for i in objs]
-        for s0, s1 in _partition(hw, cost_px):
+        for s0, s1 in _partition([(info[i][3], info[i][2]) for i in objs], cost_px):
             members = objs[s0:s1]
             gh = max(info[i][3] for i in members)
             gw = max(info[i][2] for i in members)
-            ints = [
-                [i, info[i][4], min(info[i][1], h - gh), min(info[i][0], w - gw), j]
-                for i in members
-            ]
-            pick = torch.tensor(members)
-            oxy = torch.tensor([[r[3], r[2]] for r in ints], dtype=mats.dtype)
-            coeffs = torch.cat(
-                [lin[pick], (off[pick] + (lin[pick] @ oxy.unsqueeze(2)).squeeze(2)).unsqueeze(2)],
-                2,
-            )
-            plan[j].append(CropGroup(members, ints, gh, gw, coeffs))
-    return plan
+            groups.append((len(order), len(order) + len(members), gh, gw, j == 0))
+            for i in members:
+                x0, y0 = min(info[i][0], w - gw), min(info[i][1], h - gh)
+                b = info[i][4]
+                rows.append([b, j, x0, y0, b * h * w + y0 * w + x0, b * 3 * h * w + y0 * w + x0])
+            order.extend(members)
+    pick = torch.tensor(order, dtype=torch.long)
+    ints = torch.tensor(rows, dtype=torch.long).view(-1, 6)
+    # Inverse maps, normalised as grid_sample reads them (align_corners=True), from crop pixels.
+    m = mats[pick]
+    a_inv = torch.linalg.inv(m[:, :, :2])
+    lin = a_inv * torch.tensor([2.0 / max(cw - 1, 1), 2.0 / max(ch - 1, 1)]).view(1, 2, 1)
+    origin = ints[:, 2:4].to(mats.dtype).unsqueeze(2)
+    off = (lin @ (origin - m[:, :, 2:])).squeeze(2) - 1.0
+    coeffs = torch.cat([lin, off.unsqueeze(2)], 2)
+    return CropPlan(pick, ints, coeffs, groups)
