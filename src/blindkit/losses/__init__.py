@@ -2,6 +2,7 @@
 
 from blindkit.losses.blindness import (
     BlindLossTerms,
+    clean_first_reconstruction_loss,
     code_agreement_loss,
     masked_mse,
     masked_reconstruction_loss,
@@ -15,6 +16,7 @@ from blindkit.losses.blindness import (
 
 __all__ = [
     "BlindLossTerms",
+    "clean_first_reconstruction_loss",
     "code_agreement_loss",
     "masked_mse",
     "masked_reconstruction_loss",

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import torch
 from torch import Tensor
 
 from blindkit.models.vqvae2 import VQVAE2Encoding
 
 __all__ = [
     "BlindLossTerms",
+    "clean_first_reconstruction_loss",
     "code_agreement_loss",
     "masked_mse",
     "masked_reconstruction_loss",
@@ -37,9 +39,22 @@ def masked_mse(target: Tensor, pred: Tensor, weight: Tensor) -> Tensor:
         pred: ``(B, C, H, W)``.
         weight: ``(B, 1, H, W)`` per-pixel weight in ``[0, 1]``.
     """
-    sq = (target.float() - pred.float()).pow(2) * weight.float()
-    area = weight.float().sum() * target.shape[1]
-    return sq.sum() / area.clamp_min(1e-8)
+    w = weight.float()
+    sq = _sq_err(target, pred) * w
+    return sq.sum() / (w.sum() * target.shape[1]).clamp_min(1e-8)
+
+
+def _sq_err(a: Tensor, b: Tensor) -> Tensor:
+    """``(a - b)^2`` in fp32; a bf16 / fp16 operand is promoted inside the subtraction.
+
+    The same values as casting both first, without an fp32 copy of the low-precision tensor
+    (a full-size pass in every bf16 step).
+    """
+    if a.dtype == torch.float32 and b.dtype in (torch.bfloat16, torch.float16):
+        return (a - b).pow(2)
+    if b.dtype == torch.float32 and a.dtype in (torch.bfloat16, torch.float16):
+        return (a - b).pow(2)
+    return (a.float() - b.float()).pow(2)
 
 
 def quantization_loss(encoding: VQVAE2Encoding) -> Tensor:
@@ -59,6 +74,26 @@ def masked_reconstruction_loss(x: Tensor, recon: Tensor, mask: Tensor) -> Tensor
     empty mask this is the plain reconstruction loss of eq. (2).
     """
     return masked_mse(x, recon, 1.0 - mask)
+
+
+def clean_first_reconstruction_loss(x: Tensor, recon: Tensor, n_clean: int, mask: Tensor) -> Tensor:
+    """L_r of eq. (3) over a batch whose first ``n_clean`` samples have empty masks.
+
+    Equal to ``masked_reconstruction_loss(x, recon, cat([zeros, mask]))`` (one area-normalised
+    term), without building, concatenating and multiplying the all-zero masks of the clean
+    samples: their squared errors are summed as they are.
+
+    Args:
+        x: ``(B, C, H, W)`` targets, clean samples first.
+        recon: ``(B, C, H, W)`` reconstructions.
+        n_clean: how many leading samples have an empty mask.
+        mask: ``(B - n_clean, 1, H, W)`` masks M of the remaining samples.
+    """
+    sq = _sq_err(x, recon)
+    keep = 1.0 - mask.float()
+    num = sq[:n_clean].sum() + (sq[n_clean:] * keep).sum()
+    area = (keep.sum() + float(n_clean * x.shape[2] * x.shape[3])) * x.shape[1]
+    return num / area.clamp_min(1e-8)
 
 
 def vq_loss(l_r: Tensor, l_q: Tensor, gamma_q: float) -> Tensor:
@@ -114,7 +149,7 @@ def siamese_reconstruction_loss(
     if area == "mask":
         return masked_mse(x_clean, recon_overlay, mask)
     if area == "image":
-        sq = (x_clean.float() - recon_overlay.float()).pow(2) * mask.float()
+        sq = _sq_err(x_clean, recon_overlay) * mask.float()
         return sq.sum() / float(x_clean[:, :1].numel() * x_clean.shape[1])
     raise ValueError(f"area must be 'mask' or 'image', got {area!r}")
 

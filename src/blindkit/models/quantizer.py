@@ -38,6 +38,10 @@ class QuantizerOutput(NamedTuple):
     dead_codes: Tensor
 
 
+# Distances held at once by the nearest-code search (elements, 8 MiB in fp32).
+_SEARCH_CHUNK = 1 << 21
+
+
 def _world_size() -> int:
     return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
 
@@ -163,11 +167,23 @@ class VectorQuantizerEMA(nn.Module):
 
     @torch.no_grad()
     def nearest(self, flat: Tensor) -> Tensor:
-        """Index of the nearest code for each row of ``flat`` (``(N, D)``)."""
+        """Index of the nearest code for each row of ``flat`` (``(N, D)``).
+
+        The ``(N, K)`` distances are formed ``_SEARCH_CHUNK`` elements at a time: a whole
+        matrix (67 MB for a Siamese batch of 32 at 128 px) is a fresh allocation every step,
+        whose page faults and cache misses made the search grow faster than ``N``.
+        """
         e = self.embedding
-        # ||z||^2 is constant per row and does not change the argmin.
-        dist_ = torch.addmm((e * e).sum(1), flat, e.t(), beta=1.0, alpha=-2.0)
-        return dist_.min(1).indices  # min() measured faster than argmin() on CPU
+        e_sq = (e * e).sum(1)  # ||z||^2 is constant per row and does not change the argmin
+        rows = max(1, _SEARCH_CHUNK // self.num_codes)
+        if flat.shape[0] <= rows:
+            return torch.addmm(e_sq, flat, e.t(), alpha=-2.0).min(1).indices
+        out = torch.empty(flat.shape[0], dtype=torch.long, device=flat.device)
+        for start in range(0, flat.shape[0], rows):
+            part = flat[start : start + rows]
+            # min() measured faster than argmin() on CPU
+            out[start : start + rows] = torch.addmm(e_sq, part, e.t(), alpha=-2.0).min(1).indices
+        return out
 
     def lookup(self, indices: Tensor) -> Tensor:
         """Codebook vectors for ``(B, H, W)`` indices, as ``(B, D, H, W)``."""

@@ -13,8 +13,8 @@ from torch import Tensor
 from blindkit.batch import BlindBatch, validate_blind_batch
 from blindkit.losses import (
     BlindLossTerms,
+    clean_first_reconstruction_loss,
     code_agreement_loss,
-    masked_reconstruction_loss,
     quantization_loss,
     siamese_latent_loss,
     siamese_loss,
@@ -262,10 +262,9 @@ class BlindTask(VQTaskBase):
         recon, enc = self.net(x, update, self._update_mask(b, n_nat, x.device))
         r_o = recon[b : 2 * b]
         # L_r over every reconstructed sample, masks zero for x_c: one area-normalised term.
-        masks = [torch.zeros_like(m), m]
-        if nat is not None:
-            masks.append(self._mask(batch["natural_mask"]))
-        l_r = masked_reconstruction_loss(x, recon, torch.cat(masks))
+        # (Summed per arm, so x_c's all-zero mask is never built: issue 11, perf only.)
+        rest = m if nat is None else torch.cat([m, self._mask(batch["natural_mask"])])
+        l_r = clean_first_reconstruction_loss(x, recon, b, rest)
         l_q = quantization_loss(enc)
         l_vq = vq_loss(l_r, l_q, self.gamma_q)
         l_l = self._latent_pair(enc, b)
