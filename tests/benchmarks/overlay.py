@@ -1,11 +1,13 @@
-"""Benchmark: batched kornia overlay compositing vs per-sample OpenCV, and vs a training step.
+"""Benchmark: batched overlay compositing vs per-sample OpenCV, and vs a training step.
 
 Prints ONE JSON line:
 
 * ``speedup_vs_opencv_128`` / ``_256``: time of compositing 64 backgrounds per sample with
   ``cv2.warpAffine`` plus alpha blending (what a DataLoader worker would do: uint8 images, one
   random affine cut-out each) divided by the time of one batched :class:`blindkit.data.Overlay`
-  call on the same work (batch 64, one object per background, fp32), medians of repeats;
+  call on the same work (batch 64, one object per background, fp32), medians of repeats. The
+  ``kornia_ms_*`` keys keep their name; they time ``Overlay`` (crop and paste since issue 11,
+  kornia only for blur and colour);
 * ``speedup_vs_opencv_128_kornia_1thread``: the same with torch limited to one thread (on a
   shared CPU, intra-op threads wait on busy sibling cores);
 * ``fraction_of_step_128``: batched compositing time divided by one :class:`BlindTask`
