@@ -1,4 +1,4 @@
-"""The overlay function O(z_c, z_c', M) of §III-B, batched on the device with kornia.
+"""The overlay function O(z_c, z_c', M) of §III-B, batched on the device.
 
 For each background x_c the :class:`Overlay` module picks ``k`` cut-outs from a bank, warps
 each with its own random affine transform (scale relative to the background, rotation,
@@ -7,11 +7,17 @@ alpha-composites it::
 
     x_c' = x_c * (1 - M) + o * M
 
-All objects of a batch are warped by **one** ``kornia.geometry.warp_affine`` call with one
-batched matrix; colour and alpha travel through the same call (premultiplied), so image and
-mask get exactly the same transform. The module is pure tensor code: the same forward runs on
-CPU and GPU, with random parameters drawn from a CPU :class:`torch.Generator` so a seed gives
-the same overlays on either device, and every call draws new ones.
+Only each object's destination box is warped and blended ("crop and paste"), not the whole
+canvas: the boxes are planned on the host from the drawn parameters (the extent of the warped
+cut-out canvas, clipped to the image), objects of one slot are grouped by box size, and each
+group is warped by **one** ``grid_sample`` call on padded crops of the group's largest box,
+then blended into the canvas by one gather and one scatter of those crops. Colour and alpha
+travel through the same call (premultiplied), so image and mask get exactly the same
+transform. The output equals warping and blending whole canvases (checked to 1/255 in
+``tests/data/test_overlay_crop.py``) at a fraction of the work. The module is pure tensor
+code: the same forward runs on CPU and GPU, with random parameters drawn from a CPU
+:class:`torch.Generator` so a seed gives the same overlays on either device, and every call
+draws new ones.
 
 Example:
     >>> import torch
@@ -26,12 +32,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
+import torch.nn.functional as F
 from kornia.enhance import adjust_hue, adjust_saturation
 from kornia.filters import gaussian_blur2d
-from kornia.geometry.transform import warp_affine
 from torch import Tensor, nn
+
+from blindkit.data.overlay_plan import plan_crops
 
 __all__ = ["Overlay", "OverlayOutput", "OverlayParams", "affine_matrices", "mask_boxes"]
 
@@ -137,6 +146,24 @@ def mask_boxes(masks: Tensor, threshold: float = 0.0) -> Tensor:
     boxes = torch.stack([x0, y0, x1, y1], dim=1).float()
     empty = ~cols.any(dim=1)
     return torch.where(empty.unsqueeze(1), torch.full_like(boxes, -1.0), boxes)
+
+
+_GroupSpec = tuple[int, int, int, int, bool]
+
+
+class _DevicePlan(NamedTuple):
+    ints: Tensor  # CropPlan.ints on the device
+    coeffs: Tensor  # CropPlan.coeffs on the device, in the image dtype
+    chan: Tensor  # (1, 3, 1, 1) channel offsets of a flattened (B, 3, H, W) canvas
+
+
+def _first_last(rows: Tensor, cols: Tensor) -> Tensor:
+    """``(n, 4)`` boxes ``x0, y0, x1, y1`` of boolean row / column profiles; ``-1`` if empty."""
+    x0, y0 = cols.byte().argmax(1), rows.byte().argmax(1)
+    x1 = cols.shape[1] - cols.flip(1).byte().argmax(1)
+    y1 = rows.shape[1] - rows.flip(1).byte().argmax(1)
+    boxes = torch.stack([x0, y0, x1, y1], 1).float()
+    return torch.where(cols.any(1, keepdim=True), boxes, torch.full_like(boxes, -1.0))
 
 
 class Overlay(nn.Module):
@@ -264,29 +291,72 @@ class Overlay(nn.Module):
             rgb = adjust_hue(rgb, factors[:, 3] * 2 * math.pi)
         return rgb.clamp(0, 1)
 
-    def _composite(
-        self, image: Tensor, valid: Tensor, premult: Tensor, soft: Tensor, on: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]:
-        """Paste the warped objects slot by slot: each slot is one vectorised step."""
-        b, kk = valid.shape
-        if kk == 1 and bool(valid.all()):  # the common case: one object each, no indexing
-            return torch.addcmul(premult, image, 1 - soft), soft, on.to(image.dtype)
-        out, keep, mask = (
-            image.clone(),
-            torch.ones_like(image[:, :1]),
-            torch.zeros_like(image[:, :1]),
+    def _sources(self, rgb: Tensor, alpha: Tensor, jitter: Tensor, dt: torch.dtype) -> Tensor:
+        """``(n, 4, h, w)`` premultiplied colour and alpha of the picked cut-outs, in ``dt``."""
+        if rgb.dtype == alpha.dtype:  # one conversion for both
+            src = torch.cat([rgb, alpha], 1).to(dt)
+            if rgb.dtype == torch.uint8:
+                src = src.mul_(1.0 / 255.0)
+        else:
+            src = torch.cat(
+                [t.to(dt) / 255.0 if t.dtype == torch.uint8 else t.to(dt) for t in (rgb, alpha)],
+                1,
+            )
+        if any(v > 0 for v in self.jitter):
+            rgb = self._colour(src[:, :3], src[:, 3:], jitter.to(src.device, dt))
+            return torch.cat([rgb * src[:, 3:], src[:, 3:]], 1)
+        src[:, :3] *= src[:, 3:]
+        return src
+
+    def _paste(
+        self, canvases: tuple[Tensor, ...], src: Tensor, plan: _DevicePlan, group: _GroupSpec
+    ) -> None:
+        """Warp one group of objects into crops and blend them into the canvases in place.
+
+        ``canvases`` are ``(out, soft_mask, mask, rows_on, cols_on)``: the last two collect,
+        per listed object, which crop rows and columns it covers (for its box).
+        """
+        out, soft_c, mask_c, rows_on, cols_on = canvases
+        s0, s1, sh, sw, first = group
+        dev, dt = out.device, out.dtype
+        n, w = s1 - s0, out.shape[-1]
+        # grid[..., k] = c0 u + c1 v + c2 for crop pixel (u, v): two broadcast multiply-adds.
+        c = plan.coeffs[s0:s1].unsqueeze(1).unsqueeze(1)  # (n, 1, 1, 2, 3)
+        u = torch.arange(sw, device=dev, dtype=dt).view(1, 1, sw, 1)
+        v = torch.arange(sh, device=dev, dtype=dt).view(1, sh, 1, 1)
+        grid = torch.addcmul(torch.addcmul(c[..., 2], c[..., 1], v), c[..., 0], u)
+        warped = F.grid_sample(
+            src[s0:s1], grid, mode="bilinear", padding_mode="zeros", align_corners=True
         )
-        pos = torch.cumsum(valid.reshape(-1), 0).reshape(b, kk) - 1  # row of each slot in `soft`
-        for j in range(kk):  # K slots (a handful), each over the whole batch
-            rows = valid[:, j].nonzero().squeeze(1)
-            if rows.numel() == 0:
-                continue
-            src = pos[rows, j]
-            s = soft[src]
-            out[rows] = torch.addcmul(premult[src], out[rows], 1 - s)
-            keep[rows] = keep[rows] * (1 - s)
-            mask[rows] = torch.maximum(mask[rows], on[src].to(image.dtype))
-        return out, 1 - keep, mask
+        premult, a = warped[:, :3], warped[:, 3:]
+        on = a > self.binary_threshold  # where each object contributes
+        soft = a
+        if self.feather > 0:  # the crop holds the whole support: its zero padding is exact
+            ks = 2 * math.ceil(3 * self.feather) + 1
+            blurred = gaussian_blur2d(a, (ks, ks), (self.feather, self.feather), "constant")
+            soft = torch.minimum(a, blurred)  # fades inward, never grows past the object
+        if self.binary_threshold > 0:
+            soft = soft * on
+        if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
+            premult = premult * (soft / a.clamp_min(1e-6))
+        # Flat indices of the crop pixels in the (B, 1, H, W) and (B, 3, H, W) canvases.
+        pix = torch.arange(sh, device=dev).view(sh, 1) * w + torch.arange(sw, device=dev)
+        idx1 = (plan.ints[s0:s1, 4].view(n, 1, 1) + pix).view(-1)
+        idx3 = (plan.ints[s0:s1, 5].view(n, 1, 1, 1) + (plan.chan + pix)).view(-1)
+        flat = out.view(-1)
+        bg = flat.index_select(0, idx3).view(n, 3, sh, sw)
+        flat.index_copy_(0, idx3, torch.addcmul(premult, bg, 1 - soft).view(-1))
+        soft_flat, mask_flat, on_f = soft_c.view(-1), mask_c.view(-1), on.to(dt)
+        if first:  # nothing pasted here yet: the canvases hold zeros
+            soft_flat.index_copy_(0, idx1, soft.reshape(-1))
+            mask_flat.index_copy_(0, idx1, on_f.view(-1))
+        else:
+            prev = soft_flat.index_select(0, idx1).view_as(soft)
+            soft_flat.index_copy_(0, idx1, (1 - (1 - prev) * (1 - soft)).view(-1))
+            prev = mask_flat.index_select(0, idx1).view_as(on_f)
+            mask_flat.index_copy_(0, idx1, torch.maximum(prev, on_f).view(-1))
+        rows_on[s0:s1, :sh] = on[:, 0].any(2)
+        cols_on[s0:s1, :sw] = on[:, 0].any(1)
 
     def forward(
         self,
@@ -322,37 +392,27 @@ class Overlay(nn.Module):
         dev, dt = image.device, image.dtype
         p = self.sample(b, n, (h, w), generator)
         valid = p.index >= 0
-        sel = p.index[valid].to(dev)
-        rgb, alpha = cutouts[sel].to(dt), cutout_masks[sel].to(dt)
-        if cutouts.dtype == torch.uint8:
-            rgb = rgb / 255.0
-        if cutout_masks.dtype == torch.uint8:
-            alpha = alpha / 255.0
-        if any(v > 0 for v in self.jitter) and rgb.shape[0]:
-            rgb = self._colour(rgb, alpha, p.jitter[valid].to(dev, dt))
-        zoom = p.scale[valid] * (min(h, w) / max(ch, cw))
-        mats = affine_matrices(zoom, p.angle[valid], p.center[valid], p.flip[valid], (ch, cw))
-        warped = warp_affine(
-            torch.cat([rgb * alpha, alpha], dim=1),
-            mats.to(dev, dt),
-            dsize=(h, w),
-            mode="bilinear",
-            padding_mode="zeros",
-            align_corners=True,
-        )
-        premult, a = warped[:, :3], warped[:, 3:]
-        on = a > self.binary_threshold  # where each object contributes
-        soft = a
-        if self.feather > 0:
-            ks = 2 * math.ceil(3 * self.feather) + 1
-            blurred = gaussian_blur2d(a, (ks, ks), (self.feather, self.feather), "constant")
-            soft = torch.minimum(a, blurred)  # fades inward, never grows past the object
-        if self.binary_threshold > 0:
-            soft = soft * on
-        if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
-            premult = premult * (soft / a.clamp_min(1e-6))
-        out, soft_mask, mask = self._composite(image, valid.to(dev), premult, soft, on)
+        out = image.clone()
+        soft_mask, mask = torch.zeros_like(image[:, :1]), torch.zeros_like(image[:, :1])
         boxes = torch.full((b, self.k_max, 4), -1.0, device=dev, dtype=dt)
-        if sel.numel():
-            boxes[valid.to(dev)] = mask_boxes(on)
+        zoom = p.scale[valid].double() * (min(h, w) / max(ch, cw))
+        mats = affine_matrices(
+            zoom, p.angle[valid].double(), p.center[valid].double(), p.flip[valid], (ch, cw)
+        )
+        plan = plan_crops(mats, valid, (ch, cw), (h, w))
+        if not plan.groups:  # no object, or all off the image
+            return OverlayOutput(out, mask, soft_mask, boxes, p)
+        sel = p.index[valid][plan.order].to(dev, non_blocking=True)  # in the plan's order
+        src = self._sources(cutouts[sel], cutout_masks[sel], p.jitter[valid][plan.order], dt)
+        ints = plan.ints.to(dev, non_blocking=True)
+        chan = torch.arange(3, device=dev).view(1, 3, 1, 1) * (h * w)
+        dplan = _DevicePlan(ints, plan.coeffs.to(dev, dt), chan)
+        rows_on = torch.zeros(len(sel), h, dtype=torch.bool, device=dev)
+        cols_on = torch.zeros(len(sel), w, dtype=torch.bool, device=dev)
+        canvases = (out, soft_mask, mask, rows_on, cols_on)
+        for group in plan.groups:
+            self._paste(canvases, src, dplan, group)
+        crop = _first_last(rows_on, cols_on)  # (m, 4) in crop pixels, -1 if empty
+        shift = ints[:, 2:4].repeat(1, 2).to(dt)
+        boxes[ints[:, 0], ints[:, 1]] = torch.where(crop >= 0, crop + shift, crop)
         return OverlayOutput(out, mask, soft_mask, boxes, p)
