@@ -147,7 +147,6 @@ class Registry:
         def decorator(obj: T) -> T:
             key_name = name or obj.__name__  # type: ignore[attr-defined]
             key = (kind, key_name)
-            self._check_base(kind, key_name, obj)
             if key in self._entries:
                 old = self._entries[key]
                 if old.obj is obj:
@@ -156,6 +155,7 @@ class Registry:
                     f"duplicate {kind} name {key_name!r}: already registered by {old.origin} "
                     f"({old.import_path}); choose another name"
                 )
+            self._check_base(kind, key_name, obj)  # after the duplicate check: that says more
             origin = self._origin_stack[-1] if self._origin_stack else _origin_of(obj)
             self._entries[key] = Entry(kind, key_name, obj, origin)
             return obj
