@@ -19,16 +19,23 @@ from blindkit.models.vqvae2 import VQVAE2
 
 __all__ = [
     "NET_CONFIG_KEY",
+    "TRAIN_SIZE_KEY",
     "CheckpointError",
     "check_net_config",
     "load_checkpoint",
     "load_vqvae",
     "net_config",
+    "train_size",
+    "vqvae_from_checkpoint",
 ]
 
 #: Top-level checkpoint key holding the :class:`VQVAE2` constructor arguments. Checkpoints
 #: written before it existed hold them as the ``net_config`` hyper-parameter instead.
 NET_CONFIG_KEY = "blindkit_net_config"
+
+#: Top-level checkpoint key holding ``[height, width]`` of the images the network was
+#: trained on (the last training batch's). Checkpoints written before it existed lack it.
+TRAIN_SIZE_KEY = "blindkit_train_size"
 
 _CODEBOOK_INITS = ("kmeans", "sample", "random")
 _LISTED = 3
@@ -229,6 +236,29 @@ def _check_weights(state: dict[str, Any], config: dict[str, Any], path: Path) ->
             )
 
 
+def train_size(ckpt: dict[str, Any], path: str | Path) -> tuple[int, int] | None:
+    """The ``(height, width)`` a checkpoint's network was trained at, ``None`` if not saved.
+
+    ``ckpt`` is what :func:`load_checkpoint` read; checkpoints written before
+    :data:`TRAIN_SIZE_KEY` existed give ``None``.
+
+    Raises:
+        CheckpointError: the entry is there but is not two positive integers.
+    """
+    value = ckpt.get(TRAIN_SIZE_KEY)
+    if value is None:
+        return None
+    if (
+        not isinstance(value, (list, tuple))
+        or len(value) != 2
+        or not all(_is_int(v) and v >= 1 for v in value)
+    ):
+        raise CheckpointError(
+            f"{path}: '{TRAIN_SIZE_KEY}' must be [height, width], two positive ints, got {value!r}"
+        )
+    return int(value[0]), int(value[1])
+
+
 def load_vqvae(
     path: str | Path, map_location: str | torch.device = "cpu", prefix: str = "net."
 ) -> VQVAE2:
@@ -243,8 +273,16 @@ def load_vqvae(
         CheckpointError: one line naming the file and the key: no or malformed network sizes,
             weights that do not fit them, or NaN/infinite weights.
     """
+    return vqvae_from_checkpoint(load_checkpoint(path, map_location), path, prefix)
+
+
+def vqvae_from_checkpoint(ckpt: dict[str, Any], path: str | Path, prefix: str = "net.") -> VQVAE2:
+    """:func:`load_vqvae` on a checkpoint already read by :func:`load_checkpoint`.
+
+    Raises:
+        CheckpointError: as :func:`load_vqvae`.
+    """
     path = Path(path)
-    ckpt = load_checkpoint(path, map_location)
     config = net_config(ckpt, path)
     key = NET_CONFIG_KEY if NET_CONFIG_KEY in ckpt else "hyper_parameters.net_config"
     check_net_config(config, path, key)

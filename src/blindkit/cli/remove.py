@@ -11,7 +11,21 @@ from blindkit.cli.options import OneLineParser, device, int_in_range
 #: Largest ``--size``: a 8192 px side already needs gigabytes of activations.
 MAX_SIZE = 8192
 
-__all__ = ["build_parser", "main"]
+#: ``--precision`` when not given: float32 (bf16 outputs differ from fp32 by more than the
+#: 40 dB PSNR bound on trained checkpoints; see docs/benchmarks.md).
+DEFAULT_PRECISION = "32"
+
+__all__ = ["build_parser", "main", "size_option"]
+
+
+def size_option(text: str) -> str | int:
+    """``--size``: ``train``, ``native`` or a longer side in pixels (8 to :data:`MAX_SIZE`)."""
+    if text in ("train", "native"):
+        return text
+    try:
+        return int_in_range(8, MAX_SIZE)(text)
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{exc} (or 'train' or 'native')") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,7 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Decode each image through the blind model with no mask (x -> D(E(x))) and write "
             "OUT/<stem>.png at the input's resolution. A directory argument means every image "
-            "in it. Existing output files are refused unless --overwrite is given."
+            "in it. Existing output files are refused unless --overwrite is given; results "
+            "are written beside OUT first and moved in when all are done."
         ),
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or directories")
@@ -29,11 +44,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument(
         "--size",
-        type=int_in_range(8, MAX_SIZE),
+        type=size_option,
+        default="train",
         help=(
-            "process at this longer side (resized, multiples of 8) and resize back; default: "
-            "the image's own resolution, edge-padded to a multiple of 8 and cropped back"
+            "processing resolution: 'train' (default) resizes each image so that its longer "
+            "side is the checkpoint's training size and resizes the result back; an integer "
+            "does the same at that longer side; 'native' keeps the image's own resolution, "
+            "edge-padded to a multiple of 8 and cropped back"
         ),
+    )
+    p.add_argument(
+        "--batch-size",
+        type=int_in_range(1, 4096),
+        default=8,
+        help="images of one processing size per network call (8)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int_in_range(0, 64),
+        default=2,
+        help="processes that decode and threads that write (2; 0: all in one process)",
+    )
+    p.add_argument(
+        "--precision",
+        choices=("32", "bf16"),
+        default=DEFAULT_PRECISION,
+        help=f"network precision ({DEFAULT_PRECISION}); 32 writes the same files at any "
+        "--batch-size",
     )
     p.add_argument(
         "--overwrite",
@@ -48,23 +85,50 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit remove``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
-    from blindkit.checkpoint import CheckpointError, load_vqvae
-    from blindkit.evaluation.removal import RemovalError, check_out_dir, remove_objects
+    from blindkit.checkpoint import (
+        CheckpointError,
+        load_checkpoint,
+        train_size,
+        vqvae_from_checkpoint,
+    )
+    from blindkit.evaluation.removal import RemovalError, plan_outputs, remove_objects
 
     try:
-        check_out_dir(args.out)
-        net = load_vqvae(args.ckpt, map_location=args.device)
+        plan_outputs(args.images, args.out, args.overwrite)  # every path, before any work
+        ckpt = load_checkpoint(args.ckpt, map_location=args.device)
+        net = vqvae_from_checkpoint(ckpt, args.ckpt)
+        size, where = args.size, ""
+        if size == "train":
+            trained = train_size(ckpt, args.ckpt)
+            if trained is None:
+                print(
+                    f"blindkit remove: note: {args.ckpt} does not record its training size "
+                    "(an older checkpoint); working at each image's own resolution as with "
+                    "--size native (give --size N for the training size)",
+                    file=sys.stderr,
+                )
+                size = "native"
+            else:
+                size, where = max(trained), " (at the training size, longer side "
+                where += f"{max(trained)} px)"
+        del ckpt
         written = remove_objects(
             net,
             args.images,
             args.out,
-            size=args.size,
+            size=None if size == "native" else int(size),
             device=args.device,
             progress=not args.no_progress,
             overwrite=args.overwrite,
+            batch_size=args.batch_size,
+            workers=args.workers,
+            precision=args.precision,
         )
     except (CheckpointError, RemovalError) as exc:
         print(f"blindkit remove: error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {len(written)} image(s) to {args.out}")
+    except KeyboardInterrupt:
+        print(f"blindkit remove: interrupted; {args.out} is as it was", file=sys.stderr)
+        return 130
+    print(f"wrote {len(written)} image(s) to {args.out}{where}")
     return 0

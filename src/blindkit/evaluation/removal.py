@@ -3,20 +3,29 @@
 Resolution policy (the VQ-VAE-2 needs sides divisible by 8; the output always has the
 input's exact size):
 
-* ``size=None`` (default): the image is processed at its own resolution. It is padded on the
-  right and bottom by edge replication up to the next multiple of 8, decoded, and the pad is
-  cropped off. No resampling: pixel ``(i, j)`` of the output is the model's reconstruction
-  of pixel ``(i, j)`` of the input.
+* ``size=None`` (``--size native``): the image is processed at its own resolution. It is
+  padded on the right and bottom by edge replication up to the next multiple of 8, decoded,
+  and the pad is cropped off. No resampling: pixel ``(i, j)`` of the output is the model's
+  reconstruction of pixel ``(i, j)`` of the input.
 * ``size=S``: the image is resized (bilinear, antialiased) so that its longer side is ``S``
-  and both sides are multiples of 8, decoded, and resized back to the input's size. Use
-  the size the model was trained at when the objects in the input are much larger (in
-  pixels) than the ones it learnt to be blind to.
+  and both sides are multiples of 8, decoded, and resized back to the input's size. ``blindkit
+  remove`` uses the longer side of the size the model was trained at by default: a model is
+  blind to objects of the size (in pixels) it learnt them at, and the training data is
+  letterboxed the same way.
+
+:func:`remove_objects` runs the images in batches of one processing size
+(:mod:`blindkit.evaluation.removal_batch`): DataLoader workers decode and resize, the network
+runs on stacked batches, threads crop or resize back and write the PNGs. Each image is
+prepared and finished on its own, so only the network sees the batch; in float32 the files
+are those that ``batch_size=1`` writes. Outputs are written to a sibling temporary folder
+and moved into ``out_dir`` when all are done (:class:`~blindkit.evaluation.staging.StagedFolder`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import torch
@@ -29,18 +38,29 @@ from blindkit.models.vqvae2 import VQVAE2
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "PRECISIONS",
+    "Precision",
     "RemovalError",
     "check_out_dir",
     "collect_images",
     "decode_without_mask",
+    "finish",
+    "plan_outputs",
+    "prepare",
     "read_image",
     "remove_objects",
+    "run_network",
     "work_size",
     "write_image",
 ]
 
 #: Files a directory argument expands to (case-insensitive), as the data side reads them.
 IMAGE_SUFFIXES: tuple[str, ...] = tuple(data_io.IMAGE_SUFFIXES)
+
+Precision = Literal["32", "bf16"]
+#: ``"32"``: float32; ``"bf16"``: the network under bfloat16 autocast (the nearest-code
+#: search stays float32 inside the quantiser).
+PRECISIONS: tuple[str, ...] = ("32", "bf16")
 
 
 class RemovalError(ValueError):
@@ -59,35 +79,73 @@ def work_size(height: int, width: int, size: int) -> tuple[int, int]:
     return _round8(height * scale), _round8(width * scale)
 
 
+def prepare(images: Tensor, size: int | None = None) -> Tensor:
+    """``(..., C, H, W)`` images at their processing size (see the module doc).
+
+    ``size=None`` pads right and bottom by edge replication to multiples of 8; ``size=S``
+    resizes to :func:`work_size`. Images already of that size are returned as they are.
+    """
+    h, w = images.shape[-2:]
+    x = images if images.ndim == 4 else images.unsqueeze(0)
+    if size is None:
+        ph, pw = (-h) % 8, (-w) % 8
+        if ph or pw:
+            x = F.pad(x, (0, pw, 0, ph), mode="replicate")
+    else:
+        th, tw = work_size(h, w, size)
+        if (th, tw) != (h, w):
+            x = F.interpolate(x, size=(th, tw), mode="bilinear", antialias=True)
+    return x if images.ndim == 4 else x[0]
+
+
+def finish(recon: Tensor, hw: tuple[int, int], size: int | None = None) -> Tensor:
+    """Back from the processing size to ``hw``: crop (``size=None``) or resize; clamped."""
+    h, w = hw
+    if size is None:
+        out = recon[..., :h, :w]
+    elif tuple(recon.shape[-2:]) != (h, w):
+        x = recon if recon.ndim == 4 else recon.unsqueeze(0)
+        out = F.interpolate(x, size=(h, w), mode="bilinear", antialias=True)
+        out = out if recon.ndim == 4 else out[0]
+    else:
+        out = recon
+    return out.float().clamp(0, 1)
+
+
 @torch.no_grad()
-def decode_without_mask(net: VQVAE2, images: Tensor, size: int | None = None) -> Tensor:
+def run_network(net: VQVAE2, x: Tensor, precision: str = "32") -> Tensor:
+    """``D(E(x))`` of a ``(B, C, H, W)`` batch (sides multiples of 8), float32, not clamped.
+
+    Args:
+        net: the network, in eval mode; codebooks are not updated.
+        x: the batch, on the network's device.
+        precision: ``"32"`` or ``"bf16"`` (autocast).
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
+        recon, _ = net(x, update=False)
+    return recon.float()
+
+
+@torch.no_grad()
+def decode_without_mask(
+    net: VQVAE2, images: Tensor, size: int | None = None, precision: str = "32"
+) -> Tensor:
     """``D(E(x))`` for ``(B, C, H, W)`` images of any size, at that size; see the module doc.
 
     Args:
         net: the (blind) network; run in eval mode, codebooks not updated.
         images: images in ``[0, 1]``.
         size: ``None`` to pad to multiples of 8, or the longer side to resize to.
+        precision: ``"32"`` or ``"bf16"``.
 
     Returns:
         ``(B, C, H, W)`` reconstructions clamped to ``[0, 1]``.
     """
     net.eval()
     h, w = images.shape[-2:]
-    if size is None:
-        ph, pw = (-h) % 8, (-w) % 8
-        x = F.pad(images, (0, pw, 0, ph), mode="replicate") if ph or pw else images
-        recon, _ = net(x, update=False)
-        out = recon[..., :h, :w]
-    else:
-        th, tw = work_size(h, w, size)
-        x = images
-        if (th, tw) != (h, w):
-            x = F.interpolate(images, size=(th, tw), mode="bilinear", antialias=True)
-        recon, _ = net(x, update=False)
-        out = recon
-        if (th, tw) != (h, w):
-            out = F.interpolate(recon, size=(h, w), mode="bilinear", antialias=True)
-    return out.float().clamp(0, 1)
+    return finish(run_network(net, prepare(images, size), precision), (h, w), size)
 
 
 def read_image(path: str | Path) -> Tensor:
@@ -140,11 +198,14 @@ def collect_images(inputs: Iterable[str | Path]) -> list[Path]:
 
 
 def check_out_dir(out_dir: str | Path) -> None:
-    """Check that ``out_dir`` is, or can be made, a folder (before any work).
+    """Check that ``out_dir`` is, or can be made, a writable folder (before any work).
 
     Raises:
-        RemovalError: ``out_dir`` or one of its parents is a file.
+        RemovalError: ``out_dir`` or one of its parents is a file, or the nearest existing
+            folder is not writable.
     """
+    import os
+
     out_dir = Path(out_dir)
     for parent in (out_dir, *out_dir.parents):
         if parent.exists():
@@ -155,11 +216,41 @@ def check_out_dir(out_dir: str | Path) -> None:
                     else f"is under the file {parent}"
                 )
                 raise RemovalError(f"--out {out_dir} {what}")
+            if not os.access(parent, os.W_OK | os.X_OK):
+                raise RemovalError(f"--out {out_dir}: the folder {parent} is not writable")
             return
 
 
-def _output_paths(images: Sequence[Path], out_dir: Path, overwrite: bool = False) -> list[Path]:
+def plan_outputs(
+    inputs: Iterable[str | Path], out_dir: str | Path, overwrite: bool = False
+) -> tuple[list[Path], list[Path]]:
+    """The input images and their output files, checked before any work starts.
+
+    Returns:
+        ``(images, targets)``: ``targets[i]`` is ``out_dir/<stem of images[i]>.png``.
+
+    Raises:
+        RemovalError: a missing input, ``out_dir`` that is an input folder or cannot be a
+            folder, two inputs with one output name, an output that would replace an input,
+            an output that exists (without ``overwrite``), or a file OpenCV cannot decode.
+    """
+    inputs = list(inputs)
+    out_dir = Path(out_dir)
     check_out_dir(out_dir)
+    if out_dir.is_dir():
+        for item in inputs:
+            if Path(item).is_dir() and Path(item).resolve() == out_dir.resolve():
+                raise RemovalError(
+                    f"--out {out_dir} is the input folder {item}; choose another --out"
+                )
+    images = collect_images(inputs)
+    for p in images:  # fail before any work on a file OpenCV has no decoder for
+        if not cv2.haveImageReader(str(p)):
+            raise RemovalError(f"cannot read {p}: not an image file OpenCV can decode")
+    return images, _output_paths(images, out_dir, overwrite)
+
+
+def _output_paths(images: Sequence[Path], out_dir: Path, overwrite: bool = False) -> list[Path]:
     outs: dict[Path, Path] = {}
     resolved_inputs = {p.resolve() for p in images}
     for p in images:
@@ -174,13 +265,16 @@ def _output_paths(images: Sequence[Path], out_dir: Path, overwrite: bool = False
                 f"writing {target} would overwrite the input {p}; choose another --out"
             )
         outs[target] = p
-    existing = [t for t in outs if t.exists()]
+    existing = [t for t in outs if t.exists() or t.is_symlink()]
     if existing and not overwrite:
         more = f" (and {len(existing) - 1} more)" if len(existing) > 1 else ""
         raise RemovalError(
             f"{existing[0]} already exists{more}; pass --overwrite to replace it, or choose "
             "another --out"
         )
+    for t in existing:
+        if t.is_dir():
+            raise RemovalError(f"{t} is a folder; it cannot be replaced by an image")
     return list(outs)
 
 
@@ -192,6 +286,9 @@ def remove_objects(
     device: str | torch.device = "cpu",
     progress: bool = True,
     overwrite: bool = False,
+    batch_size: int = 8,
+    workers: int = 2,
+    precision: str = "32",
 ) -> list[Path]:
     """Decode every input image through ``net`` without a mask; write ``out_dir/<stem>.png``.
 
@@ -203,31 +300,36 @@ def remove_objects(
         device: where to run the network.
         progress: show a progress bar on stderr.
         overwrite: replace outputs that already exist (refused otherwise, before any work).
+        batch_size: images of one processing size run through the network together.
+        workers: DataLoader processes that decode and resize, and threads that write
+            (0: all in this process, one image after the other).
+        precision: ``"32"`` or ``"bf16"``.
 
     Returns:
-        The written files, in input order.
+        The written files, in input order. None is in ``out_dir`` before all are written.
 
     Raises:
         RemovalError: an unreadable input, clashing output names, an output that exists
-            (without ``overwrite``) or would replace an input, or an unwritable output.
+            (without ``overwrite``) or would replace an input, or an unwritable output;
+            ``out_dir`` is then as it was.
     """
-    from tqdm import tqdm
+    from blindkit.evaluation.removal_batch import run_batched
+    from blindkit.evaluation.staging import StagedFolder
 
-    images = collect_images(inputs)
-    for p in images:  # fail before any work on a file OpenCV has no decoder for
-        if not cv2.haveImageReader(str(p)):
-            raise RemovalError(f"cannot read {p}: not an image file OpenCV can decode")
-    out_dir = Path(out_dir)
-    targets = _output_paths(images, out_dir, overwrite)
+    if batch_size < 1 or workers < 0:
+        raise ValueError(f"batch_size must be >= 1 and workers >= 0, got {batch_size}, {workers}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    images, targets = plan_outputs(inputs, out_dir, overwrite)
     if net.in_channels != 3:
         raise RemovalError(
             f"remove works on RGB images; the model expects {net.in_channels} channels"
         )
     net = net.to(device).eval()
-    written = []
-    for src, dst in tqdm(
-        list(zip(images, targets, strict=True)), desc="remove", unit="img", disable=not progress
-    ):
-        x = read_image(src).unsqueeze(0).to(device)
-        written.append(write_image(dst, decode_without_mask(net, x, size)[0]))
-    return written
+    try:
+        with StagedFolder(out_dir) as staged:
+            tmp = [staged.path(t.name) for t in targets]
+            run_batched(net, images, tmp, size, batch_size, workers, precision, device, progress)
+    except OSError as exc:  # the staging folder or the final rename
+        raise RemovalError(f"could not write into {out_dir}: {exc}") from None
+    return targets

@@ -14,7 +14,7 @@ import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
 
-from blindkit.checkpoint import NET_CONFIG_KEY
+from blindkit.checkpoint import NET_CONFIG_KEY, TRAIN_SIZE_KEY
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 
 __all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "save_image_grid"]
@@ -63,6 +63,8 @@ class VQTaskBase(pl.LightningModule):
         # on_save_checkpoint), not among them: LightningCLI feeds a checkpoint's
         # hyper-parameters back as constructor arguments on ``--ckpt_path``.
         self.save_hyperparameters(ignore=["net", "optimizer", "scheduler"])
+        #: ``(H, W)`` of the last training batch's images, saved for ``blindkit remove``.
+        self.train_size: tuple[int, int] | None = None
 
     # ----------------------------------------------------------------- optimisation
     def configure_optimizers(self) -> Any:
@@ -82,9 +84,16 @@ class VQTaskBase(pl.LightningModule):
         self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
 
     # ----------------------------------------------------------------- resume
+    def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
+        image = batch.get("image") if isinstance(batch, dict) else None
+        if isinstance(image, Tensor) and image.ndim == 4:
+            self.train_size = (int(image.shape[-2]), int(image.shape[-1]))
+
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # The network's constructor arguments, read back by blindkit.checkpoint.load_vqvae.
         checkpoint[NET_CONFIG_KEY] = self.net.config
+        if self.train_size is not None:  # the size `blindkit remove` works at by default
+            checkpoint[TRAIN_SIZE_KEY] = list(self.train_size)
         # RNG states (plain tensors, safe under weights_only) so a resumed run draws the same
         # dead-code restarts and overlays as an uninterrupted one.
         rng: dict[str, Any] = {"torch": torch.get_rng_state()}
@@ -93,6 +102,9 @@ class VQTaskBase(pl.LightningModule):
         checkpoint["blindkit_rng"] = rng
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        size = checkpoint.get(TRAIN_SIZE_KEY)
+        if isinstance(size, (list, tuple)) and len(size) == 2:
+            self.train_size = (int(size[0]), int(size[1]))
         rng = checkpoint.get("blindkit_rng")
         if not rng:
             return

@@ -1,0 +1,154 @@
+"""The batched loop of :func:`~blindkit.evaluation.removal.remove_objects`.
+
+Three stages overlap: DataLoader workers read each file and bring it to its processing size
+(:func:`~blindkit.evaluation.removal.prepare`); the calling process groups images of one
+processing size into batches and runs the network on them; a thread pool brings each
+result back to its image's size (:func:`~blindkit.evaluation.removal.finish`) and writes the
+PNG (OpenCV's encoder releases the GIL). Images wait in per-size groups until a group is
+full; when more than :data:`BUFFER_BATCHES` batches' worth wait (many sizes), the fullest
+group runs early, so memory stays bounded on folders of mixed sizes.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, Dataset
+
+from blindkit.evaluation.removal import (
+    RemovalError,
+    finish,
+    prepare,
+    read_image,
+    run_network,
+    write_image,
+)
+from blindkit.models.vqvae2 import VQVAE2
+
+__all__ = ["BUFFER_BATCHES", "PreparedImages", "run_batched"]
+
+#: Images waiting for a batch, in batches: beyond this the fullest group runs early.
+BUFFER_BATCHES = 4
+
+#: ``(index, image at its processing size or None, (H, W) of the file, error or None)``.
+Item = tuple[int, Tensor | None, tuple[int, int], str | None]
+
+
+class PreparedImages(Dataset[Item]):
+    """Image files read and brought to their processing size; errors returned, not raised.
+
+    A worker that raised would have its exception re-raised with a worker traceback in the
+    message; the error line travels back as data instead and the caller raises it.
+    """
+
+    def __init__(self, paths: Sequence[Path], size: int | None) -> None:
+        self.paths, self.size = list(paths), size
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def __getitem__(self, index: int) -> Item:
+        try:
+            image = read_image(self.paths[index])
+        except RemovalError as exc:
+            return index, None, (0, 0), str(exc)
+        h, w = image.shape[-2:]
+        return index, prepare(image, self.size), (int(h), int(w)), None
+
+
+def _as_is(item: Any) -> Any:
+    return item
+
+
+def _finish_and_write(recon: Tensor, hw: tuple[int, int], size: int | None, dst: Path) -> Path:
+    return write_image(dst, finish(recon, hw, size))
+
+
+def run_batched(
+    net: VQVAE2,
+    images: Sequence[Path],
+    targets: Sequence[Path],
+    size: int | None,
+    batch_size: int,
+    workers: int,
+    precision: str,
+    device: str | torch.device,
+    progress: bool,
+) -> None:
+    """Decode ``images[i]`` through ``net`` and write it to ``targets[i]``, in batches.
+
+    Args:
+        net: the network, in eval mode on ``device``.
+        images: the input files.
+        targets: the output files, one per input.
+        size: resolution policy (``None``: native).
+        batch_size: images per network call.
+        workers: DataLoader worker processes and writer threads (0: none; all inline).
+        precision: ``"32"`` or ``"bf16"``.
+        device: where the network runs.
+        progress: show a progress bar on stderr.
+
+    Raises:
+        RemovalError: an input cannot be read or an output cannot be written.
+    """
+    from tqdm import tqdm
+
+    dev = torch.device(device)
+    loader: DataLoader[Item] = DataLoader(
+        PreparedImages(images, size),
+        batch_size=None,
+        shuffle=False,
+        num_workers=workers,
+        collate_fn=_as_is,
+        pin_memory=dev.type == "cuda",
+    )
+    groups: dict[tuple[int, int], list[Item]] = {}
+    waiting = 0
+    pending: deque[Future[Path]] = deque()
+    pool = ThreadPoolExecutor(max_workers=workers) if workers > 0 else None
+    bar = tqdm(total=len(images), desc="remove", unit="img", disable=not progress)
+
+    def settle(keep: int) -> None:
+        while len(pending) > keep:
+            pending.popleft().result()  # re-raises a writer's RemovalError
+            bar.update(1)
+
+    def run(key: tuple[int, int]) -> None:
+        nonlocal waiting
+        items = groups.pop(key)
+        waiting -= len(items)
+        batch = torch.stack([x for _, x, _, _ in items if x is not None]).to(dev)
+        recon = run_network(net, batch, precision).cpu()
+        for (index, _, hw, _), r in zip(items, recon, strict=True):
+            if pool is None:
+                _finish_and_write(r, hw, size, targets[index])
+                bar.update(1)
+            else:
+                pending.append(pool.submit(_finish_and_write, r, hw, size, targets[index]))
+        settle(2 * batch_size)
+
+    try:
+        for item in loader:
+            index, x, _, error = item
+            if error is not None or x is None:
+                raise RemovalError(error or f"cannot read input image {images[index]}")
+            key = (int(x.shape[-2]), int(x.shape[-1]))
+            groups.setdefault(key, []).append(item)
+            waiting += 1
+            if len(groups[key]) >= batch_size:
+                run(key)
+            elif waiting > BUFFER_BATCHES * batch_size:
+                run(max(groups, key=lambda k: len(groups[k])))
+        while groups:
+            run(next(iter(groups)))
+        settle(0)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+        bar.close()
