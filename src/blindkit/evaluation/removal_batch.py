@@ -2,9 +2,9 @@
 
 Three stages overlap: DataLoader workers read each file and bring it to its processing size
 (:func:`~blindkit.evaluation.removal.prepare`); the calling process groups images of one
-processing size into batches and runs the network on them; a thread pool brings each
-result back to its image's size (:func:`~blindkit.evaluation.removal.finish`) and writes the
-PNG (OpenCV's encoder releases the GIL). Images wait in per-size groups until a group is
+processing size into batches, runs the network on them (channels-last on CPU and CUDA) and
+brings each result back to its image's size (:func:`~blindkit.evaluation.removal.finish`)
+as 8-bit pixels; a thread pool encodes and writes the PNGs (OpenCV releases the GIL). Images wait in per-size groups until a group is
 full; when more than :data:`BUFFER_BATCHES` batches' worth wait (many sizes), the fullest
 group runs early, so memory stays bounded on folders of mixed sizes.
 """
@@ -21,13 +21,14 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
+from blindkit.data.io import to_uint8
 from blindkit.evaluation.removal import (
     RemovalError,
     finish,
     prepare,
     read_image,
     run_network,
-    write_image,
+    write_uint8,
 )
 from blindkit.models.vqvae2 import VQVAE2
 
@@ -64,10 +65,6 @@ class PreparedImages(Dataset[Item]):
 
 def _as_is(item: Any) -> Any:
     return item
-
-
-def _finish_and_write(recon: Tensor, hw: tuple[int, int], size: int | None, dst: Path) -> Path:
-    return write_image(dst, finish(recon, hw, size))
 
 
 def run_batched(
@@ -126,11 +123,14 @@ def run_batched(
         batch = torch.stack([x for _, x, _, _ in items if x is not None]).to(dev)
         recon = run_network(net, batch, precision).cpu()
         for (index, _, hw, _), r in zip(items, recon, strict=True):
+            # Here, not in the writers: torch ops in other threads would start more OpenMP
+            # threads than there are cores. The writers only encode (releasing the GIL).
+            pixels = to_uint8(finish(r, hw, size))
             if pool is None:
-                _finish_and_write(r, hw, size, targets[index])
+                write_uint8(targets[index], pixels)
                 bar.update(1)
             else:
-                pending.append(pool.submit(_finish_and_write, r, hw, size, targets[index]))
+                pending.append(pool.submit(write_uint8, targets[index], pixels))
         settle(2 * batch_size)
 
     try:

@@ -1,0 +1,152 @@
+"""``blindkit remove`` speed: batched vs one image at a time, side by side in one run.
+
+Prints ONE JSON line. Images per second of :func:`blindkit.evaluation.remove_objects` (the
+code path of ``blindkit remove`` after the checkpoint is loaded: reading, resizing, the
+network, resizing back, PNG writing, the staging folder), each the median of ``--repeats``
+interleaved runs over the same ``--n`` images, start-up (imports, checkpoint) excluded:
+
+* ``one_at_a_time``: ``--batch-size 1 --workers 0 --precision 32``, the loop of earlier
+  releases (read, decode, write, one image after the other);
+* ``b1_workers``: ``--batch-size 1`` with the default workers (the pipeline, no batching);
+* ``batched_fp32``: the default batch size and workers, float32;
+* ``batched_bf16``: the same under bfloat16 autocast;
+* ``batched_default``: ``blindkit remove``'s defaults;
+* ratios ``*_over_one_at_a_time``; ``identical_files_fp32``: how many files
+  ``batched_fp32`` wrote byte-identical to ``one_at_a_time``;
+* ``psnr_bf16_vs_fp32_db_min`` / ``_median``: PSNR of the bf16 files against the fp32 ones.
+
+The images are ``--n`` generated shape scenes at ``--size`` px (smooth backgrounds, as PNGs;
+noise would make PNG writing the bottleneck), or the files of ``--images DIR``. The network
+is a ``VQVAE2`` with ``--channels`` channels and random weights, or ``--ckpt``'s; speed does
+not depend on the weights, the PSNR does (measure it on a trained checkpoint).
+
+Usage: ``python tests/benchmarks/removal.py [--n 200] [--size 256] [--channels 64]
+[--repeats 3] [--threads N] [--ckpt CKPT --images DIR --work-size S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+
+def _scenes(root: Path, n: int, size: int) -> list[Path]:
+    from blindkit.data import SyntheticShapes
+    from blindkit.data.io import write_png
+
+    ds = SyntheticShapes(length=n, size=size, seed=0)
+    return [write_png(root / f"scene{i:04d}.png", ds[i]["overlay"]) for i in range(n)]
+
+
+def _psnr(a: Path, b: Path) -> float:
+    from blindkit.data.io import read_image
+
+    mse = float((read_image(a) - read_image(b)).pow(2).mean())
+    return 99.0 if mse == 0 else 10 * math.log10(1.0 / mse)
+
+
+def main() -> None:
+    """Run the benchmark and print one JSON line."""
+    from blindkit.cli.remove import DEFAULT_PRECISION, build_parser
+    from blindkit.evaluation.removal import remove_objects
+    from blindkit.models import VQVAE2
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n", type=int, default=200)
+    p.add_argument("--size", type=int, default=256, help="side of the generated images")
+    p.add_argument("--channels", type=int, default=64)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0: default)")
+    p.add_argument("--ckpt", help="a checkpoint instead of random weights")
+    p.add_argument("--images", help="a folder of images instead of generated scenes")
+    p.add_argument(
+        "--work-size", type=int, default=0, help="--size of remove (0: native, the default here)"
+    )
+    args = p.parse_args()
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    defaults = build_parser().parse_args(["x", "--ckpt", "c", "--out", "o"])
+    batch, workers = defaults.batch_size, defaults.workers
+
+    if args.ckpt:
+        from blindkit.checkpoint import load_vqvae
+
+        net = load_vqvae(args.ckpt)
+    else:
+        torch.manual_seed(0)
+        net = VQVAE2(channels=args.channels, codebook_init="random").eval()
+    runs = {
+        "one_at_a_time": dict(batch_size=1, workers=0, precision="32"),
+        "b1_workers": dict(batch_size=1, workers=workers, precision="32"),
+        "batched_fp32": dict(batch_size=batch, workers=workers, precision="32"),
+        "batched_bf16": dict(batch_size=batch, workers=workers, precision="bf16"),
+    }
+    size = args.work_size or None
+    rates: dict[str, list[float]] = {name: [] for name in runs}
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        if args.images:
+            inputs = [Path(args.images)]
+            from blindkit.evaluation.removal import collect_images
+
+            count = len(collect_images(inputs))
+        else:
+            inputs = [root / "in"]
+            count = len(_scenes(root / "in", args.n, args.size))
+        for name, kw in runs.items():  # warm-up: allocations, kernel choice, first fork
+            remove_objects(net, inputs, root / f"warm-{name}", size, progress=False, **kw)  # type: ignore[arg-type]
+        for rep in range(args.repeats):  # interleaved: load on the machine hits all alike
+            for name, kw in runs.items():
+                out = root / f"{name}-{rep}"
+                t0 = time.perf_counter()
+                remove_objects(net, inputs, out, size, progress=False, **kw)  # type: ignore[arg-type]
+                rates[name].append(count / (time.perf_counter() - t0))
+                if rep < args.repeats - 1:
+                    shutil.rmtree(out)
+        last = args.repeats - 1
+        one, fp32, bf16 = (
+            root / f"{n}-{last}" for n in ("one_at_a_time", "batched_fp32", "batched_bf16")
+        )
+        names = sorted(f.name for f in one.iterdir())
+        identical = sum((one / f).read_bytes() == (fp32 / f).read_bytes() for f in names)
+        psnrs = [_psnr(fp32 / f, bf16 / f) for f in names]
+    out: dict[str, object] = {}
+    for name, vals in rates.items():
+        out[f"images_per_s_{name}"] = round(statistics.median(vals), 2)
+    default = "batched_bf16" if DEFAULT_PRECISION == "bf16" else "batched_fp32"
+    out["images_per_s_batched_default"] = out[f"images_per_s_{default}"]
+    base = float(out["images_per_s_one_at_a_time"])  # type: ignore[arg-type]
+    for name in ("b1_workers", "batched_fp32", "batched_bf16", "batched_default"):
+        out[f"{name}_over_one_at_a_time"] = round(float(out[f"images_per_s_{name}"]) / base, 3)  # type: ignore[arg-type]
+    out.update(
+        identical_files_fp32=f"{identical}/{len(names)}",
+        psnr_bf16_vs_fp32_db_min=round(min(psnrs), 2),
+        psnr_bf16_vs_fp32_db_median=round(statistics.median(psnrs), 2),
+        images=count,
+        image_size=None if args.images else args.size,
+        work_size=size or "native",
+        defaults=dict(batch_size=batch, workers=workers, precision=DEFAULT_PRECISION),
+        net=net.config,
+        weights=args.ckpt or "random",
+        repeats=args.repeats,
+        threads=torch.get_num_threads(),
+        torch=torch.__version__,
+        machine=f"{platform.machine()} {os.cpu_count()} CPUs",
+        loadavg=[round(v, 2) for v in os.getloadavg()],
+        date=time.strftime("%Y-%m-%d"),
+    )
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
