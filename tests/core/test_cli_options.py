@@ -34,7 +34,7 @@ EXPORT = ["export", "--ckpt", "none.ckpt", "--format", "onnx"]
         ([*PREVIEW, "--out", "{o}.png", "--n", "0"], "--n", "between 1 and 1024, got 0"),
         ([*PREVIEW, "--out", "{file}/g.png"], "--out", "{file}/g.png is under the file {file}"),
         ([*PREVIEW, "--out", "{tmp}"], "--out", "{tmp} is a folder; give a file name"),
-        ([*EXPORT, "--out", "{o}.onnx", "--opset", "3"], "--opset", "between 9 and 20, got 3"),
+        ([*EXPORT, "--out", "{o}.onnx", "--opset", "3"], "--opset", "between 18 and 23, got 3"),
         ([*EXPORT, "--out", "{o}.onnx", "--example-size", "0"], "--example-size", "got 0"),
     ],
 )

@@ -39,12 +39,16 @@ def test_export_refuses_to_replace_its_checkpoint(
     assert ckpt.read_bytes() == before
 
 
-@pytest.mark.parametrize("part", ["encoder", "full"])
-def test_onnx_export_matches_eager(tiny_ckpts: dict[str, Path], tmp_path: Path, part: str) -> None:
+@pytest.mark.parametrize(("part", "opset"), [("encoder", 18), ("full", 20)])
+def test_onnx_export_matches_eager(
+    tiny_ckpts: dict[str, Path], tmp_path: Path, part: str, opset: int
+) -> None:
     out = tmp_path / f"{part}.onnx"
     rc = blindkit_main(
         [
             "export",
+            "--opset",
+            str(opset),
             "--ckpt",
             str(tiny_ckpts["blind"]),
             "--format",
@@ -69,9 +73,31 @@ def test_onnx_export_matches_eager(tiny_ckpts: dict[str, Path], tmp_path: Path, 
         got = sess.run(None, {"image": x.numpy()})[0]
         assert got.shape == ref.shape
         np.testing.assert_allclose(got, ref, atol=1e-4, rtol=1e-4)
-    meta = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    model = onnx.load(str(out))
+    assert [o.version for o in model.opset_import if o.domain in ("", "ai.onnx")] == [opset]
+    assert [p.name for p in tmp_path.iterdir()] == [out.name]  # one file, no external data
+    meta = {p.key: p.value for p in model.metadata_props}
     assert meta["blindkit_part"] == part
     assert json.loads(meta["blindkit_net_config"]) == net.config
+
+
+@pytest.mark.parametrize("part", ["encoder", "full"])
+def test_pt2_export_matches_eager(tiny_ckpts: dict[str, Path], tmp_path: Path, part: str) -> None:
+    out = tmp_path / f"{part}.pt2"
+    args = ["export", "--ckpt", str(tiny_ckpts["blind"]), "--format", "pt2", "--part", part]
+    assert blindkit_main([*args, "--out", str(out), "--example-size", "32"]) == 0
+    net = load_vqvae(tiny_ckpts["blind"])
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    extra = {"blindkit.json": ""}
+    loaded = torch.export.load(out, extra_files=extra).module()
+    assert json.loads(extra["blindkit.json"])["blindkit_part"] == part
+    eager = export_module(net, part)  # type: ignore[arg-type]
+    g = torch.Generator().manual_seed(3)
+    for shape in [(1, 3, 32, 32), (3, 3, 32, 32), (2, 3, 48, 40)]:  # dynamic batch, H, W
+        x = torch.rand(*shape, generator=g)
+        with torch.no_grad():
+            torch.testing.assert_close(loaded(x), eager(x), atol=1e-5, rtol=1e-5)
+    assert all(torch.equal(before[k], v) for k, v in net.state_dict().items())  # no EMA update
 
 
 @pytest.mark.filterwarnings("ignore:`torch.jit.load` is deprecated:DeprecationWarning")
@@ -91,6 +117,33 @@ def test_torchscript_export_matches_eager_and_freezes_codebooks(
     x = torch.rand(2, 3, 40, 32, generator=torch.Generator().manual_seed(2))
     with torch.no_grad():
         torch.testing.assert_close(loaded(x), export_module(net, part)(x), atol=1e-5, rtol=1e-5)  # type: ignore[arg-type]
+
+
+def test_export_never_replaces_an_existing_file_silently_or_by_halves(
+    tiny_ckpts: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    out = tmp_path / "model.pt"
+    out.write_bytes(b"an earlier export")
+    args = ["export", "--ckpt", str(tiny_ckpts["blind"]), "--format", "torchscript"]
+    assert blindkit_main([*args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "already exists" in err[0] and "--overwrite" in err[0], err
+
+    def broken(*a: object, **k: object) -> None:
+        raise RuntimeError("tracer exploded\nwith a second line\nand a third")
+
+    monkeypatch.setattr(torch.jit, "trace", broken)
+    assert blindkit_main([*args, "--out", str(out), "--overwrite"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "tracer exploded" in err[0] and "second line" not in err[0], err
+    assert out.read_bytes() == b"an earlier export"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.pt"]  # no partial file
+    monkeypatch.undo()
+    assert blindkit_main([*args, "--out", str(out), "--overwrite"]) == 0
+    assert out.read_bytes() != b"an earlier export"
 
 
 def test_export_errors(
@@ -122,3 +175,16 @@ def test_export_errors(
         ]
     )
     assert rc == 2 and "multiple of 8" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("opset", ["3", "17", "24"])
+def test_a_bad_opset_is_one_line(
+    tiny_ckpts: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str], opset: str
+) -> None:
+    args = ["export", "--ckpt", str(tiny_ckpts["blind"]), "--format", "onnx"]
+    with pytest.raises(SystemExit) as exc:
+        blindkit_main([*args, "--out", str(tmp_path / "x.onnx"), "--opset", opset])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--opset" in err[0] and "between 18 and 23" in err[0], err
+    assert not (tmp_path / "x.onnx").exists()

@@ -32,7 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "remove": ("blindkit.cli.remove:main", "decode images through a blind model, no mask"),
     "export": (
         "blindkit.cli.export:main",
-        "export the encoder or the autoencoder (onnx, torchscript)",
+        "export the encoder or the autoencoder (onnx, pt2, torchscript)",
     ),
     "experiment": (
         "blindkit.cli.experiment:main",

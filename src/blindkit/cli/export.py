@@ -1,4 +1,4 @@
-"""``blindkit export``: the blind encoder (x -> e) or the whole autoencoder, ONNX or TorchScript."""
+"""``blindkit export``: the blind encoder (x -> e) or the whole autoencoder (ONNX, pt2, TorchScript)."""
 
 from __future__ import annotations
 
@@ -9,16 +9,12 @@ from pathlib import Path
 
 from blindkit.cli.options import OneLineParser, int_in_range
 
-#: Opsets the network exports at: 8 and lower lack the nearest upsampling it uses, and the
-#: TorchScript-based exporter stops at 20.
-OPSETS = (9, 20)
-
 __all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit export``."""
-    from blindkit.evaluation.export import ONNX_OPSET
+    from blindkit.evaluation.export import EXPORT_FORMATS, ONNX_OPSET, ONNX_OPSETS
 
     p = OneLineParser(
         prog="blindkit export",
@@ -26,24 +22,28 @@ def build_parser() -> argparse.ArgumentParser:
             "Export a checkpoint's network in eval mode (codebooks frozen): the encoder "
             "(image -> latent e) or the full autoencoder (image -> reconstruction). Input "
             "'image' is (B, 3, H, W) float32 in [0, 1], H and W multiples of 8; batch, H and W "
-            "are dynamic."
+            "are dynamic. onnx and pt2 go through torch.export; torchscript is deprecated by "
+            "torch 2.13 and kept for existing users."
         ),
     )
     p.add_argument("--ckpt", required=True, help="checkpoint to export")
-    p.add_argument("--format", choices=("onnx", "torchscript"), required=True)
+    p.add_argument("--format", choices=EXPORT_FORMATS, required=True)
     p.add_argument("--part", choices=("encoder", "full"), default="encoder", help="(encoder)")
-    p.add_argument("--out", required=True, help="output file (.onnx or .pt)")
+    p.add_argument("--out", required=True, help="output file (.onnx, .pt2 or .pt)")
     p.add_argument(
         "--opset",
-        type=int_in_range(*OPSETS),
+        type=int_in_range(*ONNX_OPSETS),
         default=ONNX_OPSET,
-        help=f"ONNX opset, {OPSETS[0]} to {OPSETS[1]} ({ONNX_OPSET})",
+        help=f"ONNX opset, {ONNX_OPSETS[0]} to {ONNX_OPSETS[1]} ({ONNX_OPSET})",
     )
     p.add_argument(
         "--example-size",
         type=int_in_range(8, 4096),
         default=64,
         help="side of the tracing input, a multiple of 8 (64)",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace --out if it exists (refused otherwise)"
     )
     return p
 
@@ -55,12 +55,14 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def _out_problem(out: Path, ckpt: Path) -> str | None:
+def _out_problem(out: Path, ckpt: Path, overwrite: bool = False) -> str | None:
     """Why ``--out`` cannot be written, checked before any work (``None``: it can)."""
     if _same_file(out, ckpt):
         return f"--out {out} is the checkpoint itself; choose another file"
     if out.is_dir():
         return f"--out {out} is a folder; give a file name"
+    if (out.exists() or out.is_symlink()) and not overwrite:
+        return f"--out {out} already exists; pass --overwrite to replace it"
     for parent in out.parents:
         if parent.exists():
             return None if parent.is_dir() else f"--out {out} is under the file {parent}"
@@ -70,7 +72,7 @@ def _out_problem(out: Path, ckpt: Path) -> str | None:
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit export``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
-    problem = _out_problem(Path(args.out), Path(args.ckpt))
+    problem = _out_problem(Path(args.out), Path(args.ckpt), args.overwrite)
     if problem is not None:
         print(f"blindkit export: error: {problem}", file=sys.stderr)
         return 2

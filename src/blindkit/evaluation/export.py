@@ -1,4 +1,4 @@
-"""Export a blind network for deployment: ONNX or TorchScript, the encoder or the whole model.
+"""Export a blind network for deployment: ONNX, a ``torch.export`` program or TorchScript.
 
 * ``part="encoder"``: ``image -> latent``, :class:`~blindkit.models.LatentEncoder`, the
   concatenated quantised latent ``e`` of shape ``(B, 2D, H/4, W/4)`` that downstream heads
@@ -9,18 +9,36 @@
 Both run in eval mode with ``update=False``, so the EMA codebook update and its
 data-dependent branches are never traced: the exported graph is encode, nearest-code
 search (``argmin``), lookup, decode. The input is ``image``: ``(B, 3, H, W)`` float32 in
-``[0, 1]``, H and W multiples of 8; batch, height and width are dynamic axes. ONNX uses
-the TorchScript-based exporter (``dynamo=False``; the dynamo exporter needs ``onnxscript``)
-at a fixed opset, :data:`ONNX_OPSET`. The network's config and the part are stored in the
-file (ONNX ``metadata_props``; TorchScript extra file ``blindkit.json``).
+``[0, 1]``, H and W multiples of 8; batch, height and width are dynamic
+(``torch.export`` dimensions ``batch``, ``8*h8``, ``8*w8``).
+
+Formats:
+
+* ``"onnx"``: the ``torch.export``-based exporter (``torch.onnx.export(..., dynamo=True)``,
+  needs ``onnxscript``: ``pip install "blindkit[onnx]"``) at :data:`ONNX_OPSET` or a chosen
+  opset in :data:`ONNX_OPSETS`; one self-contained file.
+* ``"pt2"``: a ``torch.export`` program (``torch.export.save``); load it with
+  ``torch.export.load(path).module()``, no blindkit needed.
+* ``"torchscript"``: ``torch.jit.trace``, kept for existing users; torch 2.13 deprecates
+  TorchScript, prefer ``pt2``.
+
+The network's config and the part are stored in the file (ONNX ``metadata_props``; extra
+file ``blindkit.json`` of ``pt2`` and TorchScript archives). The file is written beside
+``out`` first and renamed over it only when complete, so a failed export never leaves a
+broken or half-replaced file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
+import os
+import tempfile
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 from torch import Tensor, nn
@@ -28,17 +46,25 @@ from torch import Tensor, nn
 from blindkit.models.vqvae2 import VQVAE2, LatentEncoder
 
 __all__ = [
+    "EXPORT_FORMATS",
     "ONNX_OPSET",
+    "ONNX_OPSETS",
     "ExportError",
     "ExportFormat",
     "ExportPart",
     "Reconstructor",
+    "dynamic_shapes",
     "export_model",
     "export_module",
+    "export_program",
 ]
 
-ONNX_OPSET = 17
-ExportFormat = Literal["onnx", "torchscript"]
+#: Default ONNX opset: the lowest the ``torch.export``-based exporter implements.
+ONNX_OPSET = 18
+#: Opsets ``blindkit export`` accepts (the exporter writes 18 and up; ONNX Runtime 1.17+).
+ONNX_OPSETS = (18, 23)
+ExportFormat = Literal["onnx", "pt2", "torchscript"]
+EXPORT_FORMATS: tuple[str, ...] = ("onnx", "pt2", "torchscript")
 ExportPart = Literal["encoder", "full"]
 
 
@@ -66,6 +92,14 @@ def export_module(net: VQVAE2, part: ExportPart) -> nn.Module:
     return modules[part](net).eval()
 
 
+def dynamic_shapes() -> dict[str, dict[int, Any]]:
+    """``torch.export`` dynamic shapes of the input ``x``: any batch, sides multiples of 8."""
+    dim = torch.export.Dim
+    batch = dim("batch", min=1)
+    h8, w8 = dim("h8", min=1), dim("w8", min=1)
+    return {"x": {0: batch, 2: 8 * h8, 3: 8 * w8}}
+
+
 def _metadata(net: VQVAE2, part: ExportPart) -> dict[str, str]:
     return {
         "blindkit_part": part,
@@ -77,6 +111,43 @@ def _metadata(net: VQVAE2, part: ExportPart) -> dict[str, str]:
             else "reconstruction: (B, 3, H, W) in [0, 1]"
         ),
     }
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """The exporters' warnings and log lines (deprecations, "torchvision is not installed")."""
+    loggers = [logging.getLogger(n) for n in ("torch.onnx", "torch.export", "onnxscript")]
+    levels = [lg.level for lg in loggers]
+    try:
+        for lg in loggers:
+            lg.setLevel(logging.ERROR)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for lg, level in zip(loggers, levels, strict=True):
+            lg.setLevel(level)
+
+
+def export_program(net: VQVAE2, part: ExportPart, example: Tensor) -> torch.export.ExportedProgram:
+    """``torch.export`` of ``part`` with dynamic batch and sides (:func:`dynamic_shapes`).
+
+    ``example`` must have a batch of at least 2 (a batch of 1 would be specialised).
+    """
+    module = export_module(net.eval(), part)
+    with torch.no_grad():
+        return torch.export.export(module, (example,), dynamic_shapes=dynamic_shapes())
 
 
 def export_model(
@@ -91,72 +162,91 @@ def export_model(
 
     Args:
         net: the network (put in eval mode; its weights are not changed).
-        out: the output file (parent folders are created).
-        format: ``"onnx"`` or ``"torchscript"``.
+        out: the output file (parent folders are created; an existing file is replaced only
+            when the new one is complete).
+        format: ``"onnx"``, ``"pt2"`` or ``"torchscript"``.
         part: ``"encoder"`` (x -> e) or ``"full"`` (x -> reconstruction).
         example_size: side of the example input used for tracing (a multiple of 8).
-        opset: ONNX opset.
+        opset: ONNX opset, in :data:`ONNX_OPSETS`.
 
     Returns:
         The written path.
 
     Raises:
-        ExportError: an unknown format or part, or the exporter failed.
+        ExportError: an unknown format or part, a bad opset or example size, or the exporter
+            failed (one line; the exporter's own error is chained).
     """
     if example_size % 8:
         raise ExportError(f"example_size must be a multiple of 8, got {example_size}")
+    if format not in EXPORT_FORMATS:
+        raise ExportError(f"format must be one of {', '.join(EXPORT_FORMATS)}, got {format!r}")
+    if format == "onnx" and not ONNX_OPSETS[0] <= opset <= ONNX_OPSETS[1]:
+        raise ExportError(
+            f"opset must be between {ONNX_OPSETS[0]} and {ONNX_OPSETS[1]}, got {opset}"
+        )
+    module = export_module(net.eval(), part)  # also checks part
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    module = export_module(net.eval(), part)
     device = next(net.parameters()).device
-    example = torch.rand(1, net.in_channels, example_size, example_size, device=device)
+    example = torch.rand(2, net.in_channels, example_size, example_size, device=device)
     meta = _metadata(net, part)
     output_name = "latent" if part == "encoder" else "reconstruction"
+    fd, name = tempfile.mkstemp(prefix=f".{out.name}.partial-", suffix=out.suffix, dir=out.parent)
+    os.close(fd)
+    tmp = Path(name)
     try:
-        with torch.no_grad(), warnings.catch_warnings():
-            # Shape checks in VQVAE2 are Python ifs: traced as constants, which is what we
-            # want (the graph accepts any batch and any H, W multiple of 8).
-            warnings.simplefilter("ignore", torch.jit.TracerWarning)
-            warnings.simplefilter("ignore", DeprecationWarning)
+        with torch.no_grad(), _quiet():
             if format == "onnx":
-                _export_onnx(module, example, out, output_name, opset, meta)
-            elif format == "torchscript":
-                traced = torch.jit.trace(module, example, check_trace=False)
-                torch.jit.save(traced, str(out), _extra_files={"blindkit.json": json.dumps(meta)})
+                _export_onnx(net, part, example, tmp, output_name, opset, meta)
+            elif format == "pt2":
+                program = export_program(net, part, example)
+                torch.export.save(program, tmp, extra_files={"blindkit.json": json.dumps(meta)})
             else:
-                raise ExportError(f"format must be 'onnx' or 'torchscript', got {format!r}")
+                traced = torch.jit.trace(module, example, check_trace=False)
+                torch.jit.save(traced, str(tmp), _extra_files={"blindkit.json": json.dumps(meta)})
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's file is private (0600)
+        os.replace(tmp, out)
     except ExportError:
         raise
     except Exception as exc:
         raise ExportError(
-            f"exporting the {part} to {out} as {format} failed: {type(exc).__name__}: {exc}"
+            f"exporting the {part} to {out} as {format} failed: {_first_line(exc)}"
         ) from exc
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 
 def _export_onnx(
-    module: nn.Module,
+    net: VQVAE2,
+    part: ExportPart,
     example: Tensor,
     out: Path,
     output_name: str,
     opset: int,
     meta: dict[str, str],
 ) -> None:
-    import onnx
-
-    in_axes = {0: "batch", 2: "height", 3: "width"}
-    out_axes = {0: "batch", 2: "out_height", 3: "out_width"}
-    torch.onnx.export(
-        module,
+    try:
+        import onnx
+        import onnxscript  # noqa: F401  (the exporter needs it; say so in one line)
+    except ImportError as exc:
+        raise ExportError(f"ONNX export needs {exc.name}: pip install 'blindkit[onnx]'") from None
+    program = torch.onnx.export(
+        export_module(net, part),
         (example,),
-        str(out),
-        dynamo=False,
+        dynamo=True,
         opset_version=opset,
         input_names=["image"],
         output_names=[output_name],
-        dynamic_axes={"image": in_axes, output_name: out_axes},
+        dynamic_shapes=dynamic_shapes(),
+        verbose=False,
     )
-    model = onnx.load(str(out))
+    if program is None:  # only the TorchScript-based path returns None
+        raise ExportError("torch.onnx.export returned no program")
+    model = program.model_proto
+    written = [o.version for o in model.opset_import if o.domain in ("", "ai.onnx")]
+    if written and written[0] != opset:  # the exporter converts down from 18 at most
+        raise ExportError(f"the exporter could not write opset {opset} (it wrote {written[0]})")
     for key, value in meta.items():
         prop = model.metadata_props.add()
         prop.key, prop.value = key, value
