@@ -1,4 +1,4 @@
-"""Encoder inference speed: eager fp32, eager bf16 (autocast) and ONNX Runtime, side by side.
+"""Encoder inference speed: eager fp32 and bf16, and every export format, side by side.
 
 Prints ONE JSON line. Images per second of the blind encoder ``x -> e``
 (:class:`blindkit.models.LatentEncoder`) at 128 px, batch 1 and batch 32, each the median of
@@ -7,9 +7,13 @@ Prints ONE JSON line. Images per second of the blind encoder ``x -> e``
 * ``images_per_s_eager_fp32_b{1,32}``: PyTorch eager, float32;
 * ``images_per_s_eager_bf16_b{1,32}``: PyTorch eager under ``torch.autocast("cpu", bfloat16)``
   (the nearest-code search stays fp32 inside the quantiser);
-* ``images_per_s_onnx_b{1,32}``: ONNX Runtime (CPU provider) on the exported encoder;
-* ratios ``bf16_over_fp32_b{1,32}`` and ``onnx_over_eager_b{1,32}`` (speed ratios, > 1 means
-  the first is faster; ONNX is compared with eager fp32).
+* ``images_per_s_onnx_b{1,32}``: ONNX Runtime (CPU provider) on the encoder exported by
+  ``export_model(format="onnx")`` (the ``torch.export``-based exporter);
+* ``images_per_s_pt2_b{1,32}``: the ``torch.export`` program (``format="pt2"``) loaded back
+  with ``torch.export.load(...).module()``;
+* ``images_per_s_torchscript_b{1,32}``: the TorchScript archive (``format="torchscript"``);
+* ratios ``bf16_over_fp32_b{1,32}`` and ``{onnx,pt2,torchscript}_over_eager_b{1,32}``
+  (speed ratios, > 1 means the first is faster; formats are compared with eager fp32).
 
 Usage: ``python tests/benchmarks/inference.py [--channels 128] [--repeats 5] [--threads N]``.
 The network is a ``VQVAE2`` of the given width (default: the library's default sizes) with
@@ -27,6 +31,7 @@ import platform
 import statistics
 import tempfile
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -74,14 +79,20 @@ def main() -> None:
     inputs = {b: torch.rand(b, 3, args.size, args.size) for b in (1, 32)}
     calls = {1: 8, 32: 1}
     out: dict[str, object] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        onnx_path = export_model(net, Path(tmp) / "encoder.onnx", "onnx", "encoder", args.size)
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit.load
+        files = {
+            fmt: export_model(net, Path(tmp) / f"encoder.{fmt}", fmt, "encoder", args.size)  # type: ignore[arg-type]
+            for fmt in ("onnx", "pt2", "torchscript")
+        }
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = torch.get_num_threads()
         # No busy-waiting between runs: spinning ORT threads would steal the cores from the
         # interleaved eager measurements.
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        sess = ort.InferenceSession(str(onnx_path), opts, providers=["CPUExecutionProvider"])
+        sess = ort.InferenceSession(str(files["onnx"]), opts, providers=["CPUExecutionProvider"])
+        pt2 = torch.export.load(files["pt2"]).module()
+        script = torch.jit.load(str(files["torchscript"]))
         for b, x in inputs.items():
 
             @torch.no_grad()
@@ -98,11 +109,25 @@ def main() -> None:
             def onnx(feed: dict[str, object] = feed) -> object:
                 return sess.run(None, feed)
 
-            fns = {"eager_fp32": fp32, "eager_bf16": bf16, "onnx": onnx}
+            @torch.no_grad()
+            def program(x: torch.Tensor = x) -> object:
+                return pt2(x)
+
+            @torch.no_grad()
+            def torchscript(x: torch.Tensor = x) -> object:
+                return script(x)
+
+            fns = {
+                "eager_fp32": fp32,
+                "eager_bf16": bf16,
+                "onnx": onnx,
+                "pt2": program,
+                "torchscript": torchscript,
+            }
             for fn in fns.values():  # warm-up: allocations, one-time kernel selection
                 fn()
                 fn()
-            # Interleave the three so that load on the shared machine hits them alike.
+            # Interleave them so that load on the shared machine hits them alike.
             rates: dict[str, list[float]] = {name: [] for name in fns}
             for _ in range(args.repeats):
                 for name, fn in fns.items():
@@ -112,7 +137,8 @@ def main() -> None:
     for b in (1, 32):
         fp = float(out[f"images_per_s_eager_fp32_b{b}"])  # type: ignore[arg-type]
         out[f"bf16_over_fp32_b{b}"] = round(float(out[f"images_per_s_eager_bf16_b{b}"]) / fp, 3)  # type: ignore[arg-type]
-        out[f"onnx_over_eager_b{b}"] = round(float(out[f"images_per_s_onnx_b{b}"]) / fp, 3)  # type: ignore[arg-type]
+        for fmt in ("onnx", "pt2", "torchscript"):
+            out[f"{fmt}_over_eager_b{b}"] = round(float(out[f"images_per_s_{fmt}_b{b}"]) / fp, 3)  # type: ignore[arg-type]
     out.update(
         size=args.size,
         net=net.config,
@@ -121,6 +147,8 @@ def main() -> None:
         torch=torch.__version__,
         onnxruntime=ort.__version__,
         machine=f"{platform.machine()} {os.cpu_count()} CPUs",
+        loadavg=[round(v, 2) for v in os.getloadavg()],
+        date=time.strftime("%Y-%m-%d"),
     )
     print(json.dumps(out))
 
