@@ -1,5 +1,10 @@
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -352,3 +357,54 @@ def test_staged_folder_commits_whole_or_not_at_all(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new"]
     with pytest.raises(ValueError, match="plain file name"), StagedFolder(target) as staged:
         staged.path("../escape.txt")
+
+
+_SLOW_PLUGIN = """
+import time
+import blindkit.evaluation.removal_batch as rb
+
+_real = rb.run_network
+
+
+def _slow(*args, **kwargs):
+    time.sleep(0.2)
+    return _real(*args, **kwargs)
+
+
+rb.run_network = _slow
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_mid_run_leaves_the_old_results(
+    tiny_ckpts: dict[str, Path], tmp_path: Path, sig: signal.Signals
+) -> None:
+    _mixed(tmp_path / "in")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "im0.png").write_bytes(b"an old result")
+    plugin = tmp_path / "slow.py"
+    plugin.write_text(_SLOW_PLUGIN)
+    cmd = [sys.executable, "-m", "blindkit", "--plugins", str(plugin)]
+    cmd += _remove(tiny_ckpts["blind"], str(tmp_path / "in"), "--out", str(out), "--overwrite")
+    cmd += ["--batch-size", "1", "--workers", "1"]
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2] / "src"))
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # a process group: the signal reaches the workers too
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 60
+    while not any(tmp_path.glob(".out.partial-*/*")):  # a first result is staged
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    os.killpg(proc.pid, sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == (130 if sig == signal.SIGINT else 143), err
+    assert err.strip().splitlines() == [f"blindkit remove: interrupted; {out} is as it was"]
+    assert _files(out) == {"im0.png": b"an old result"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in", "out", "slow.py"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -26,6 +27,21 @@ def size_option(text: str) -> str | int:
         return int_in_range(8, MAX_SIZE)(text)
     except argparse.ArgumentTypeError as exc:
         raise argparse.ArgumentTypeError(f"{exc} (or 'train' or 'native')") from None
+
+
+_TERMINATED: list[int] = []
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    _TERMINATED.append(signum)
+    # The DataLoader workers got the signal too; their loader's destructor would report it.
+    sys.unraisablehook = lambda unraisable: None
+    raise KeyboardInterrupt
+
+
+def _interrupted(out: str, code: int) -> int:
+    print(f"blindkit remove: interrupted; {out} is as it was", file=sys.stderr)
+    return code
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -93,6 +109,7 @@ def main(argv: Sequence[str]) -> int:
     )
     from blindkit.evaluation.removal import RemovalError, plan_outputs, remove_objects
 
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill`: clean up as on Ctrl-C
     try:
         plan_outputs(args.images, args.out, args.overwrite)  # every path, before any work
         ckpt = load_checkpoint(args.ckpt, map_location=args.device)
@@ -125,10 +142,17 @@ def main(argv: Sequence[str]) -> int:
             precision=args.precision,
         )
     except (CheckpointError, RemovalError) as exc:
+        if _TERMINATED:  # a worker killed with us reads as an error; it is the signal
+            return _interrupted(args.out, 143)
         print(f"blindkit remove: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"blindkit remove: interrupted; {args.out} is as it was", file=sys.stderr)
-        return 130
+        return _interrupted(args.out, 143 if _TERMINATED else 130)
+    except RuntimeError:  # torch's "DataLoader worker killed" raised from its SIGCHLD handler
+        if not _TERMINATED:
+            raise
+        return _interrupted(args.out, 143)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(f"wrote {len(written)} image(s) to {args.out}{where}")
     return 0

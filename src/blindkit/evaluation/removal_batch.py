@@ -12,7 +12,7 @@ group runs early, so memory stays bounded on folders of mixed sizes.
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -65,6 +65,22 @@ class PreparedImages(Dataset[Item]):
 
 def _as_is(item: Any) -> Any:
     return item
+
+
+def _items(loader: DataLoader[Item]) -> Iterator[Item]:
+    """The loader's items; a worker that died (killed, out of memory) is one RemovalError."""
+    it = iter(loader)
+    while True:
+        try:
+            item = next(it)
+        except StopIteration:
+            return
+        except RuntimeError as exc:
+            if not str(exc).startswith("DataLoader worker"):
+                raise
+            line = str(exc).strip().splitlines()[0]
+            raise RemovalError(f"{line} (try fewer --workers, or 0)") from None
+        yield item
 
 
 def run_batched(
@@ -134,7 +150,7 @@ def run_batched(
         settle(2 * batch_size)
 
     try:
-        for item in loader:
+        for item in _items(loader):
             index, x, _, error = item
             if error is not None or x is None:
                 raise RemovalError(error or f"cannot read input image {images[index]}")
