@@ -12,8 +12,8 @@ from blindkit.cli.options import OneLineParser, device, int_in_range
 #: Largest ``--size``: a 8192 px side already needs gigabytes of activations.
 MAX_SIZE = 8192
 
-#: ``--precision`` when not given: float32 (bf16 outputs differ from fp32 by more than the
-#: 40 dB PSNR bound on trained checkpoints; see docs/benchmarks.md).
+#: ``--precision`` when not given: float32 (bf16 outputs fell below 40 dB PSNR of fp32's on
+#: some images of trained checkpoints; see docs/benchmarks.md).
 DEFAULT_PRECISION = "32"
 
 __all__ = ["build_parser", "main", "size_option"]
@@ -73,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--batch-size",
         type=int_in_range(1, 4096),
         default=8,
-        help="images of one processing size per network call (8)",
+        help="images of one processing size per network call under --precision bf16 (8); "
+        "at 32 the network runs per image, so the files do not depend on the batching",
     )
     p.add_argument(
         "--workers",
@@ -86,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("32", "bf16"),
         default=DEFAULT_PRECISION,
         help=f"network precision ({DEFAULT_PRECISION}); 32 writes the same files at any "
-        "--batch-size",
+        "--batch-size and --workers; bf16 is faster on CPUs with AMX/AVX512-BF16 and on GPUs",
     )
     p.add_argument(
         "--overwrite",

@@ -4,7 +4,8 @@
   protocol), latent leakage, a linear probe and codebook health; ``metrics.json`` +
   ``report.md`` + grids.
 * :func:`remove_objects`: mask-free removal, ``x -> D(E(x))`` for image files.
-* :func:`export_model`: the encoder or the whole autoencoder as ONNX or TorchScript.
+* :func:`export_model`: the encoder or the whole autoencoder as ONNX, a ``torch.export``
+  program (``.pt2``) or TorchScript.
 """
 
 from blindkit.evaluation.baselines import IdentityRestorer, OpenCVInpainter, Restorer

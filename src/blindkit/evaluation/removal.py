@@ -15,9 +15,9 @@ input's exact size):
 
 :func:`remove_objects` runs the images in batches of one processing size
 (:mod:`blindkit.evaluation.removal_batch`): DataLoader workers decode and resize, the network
-runs on stacked batches, threads crop or resize back and write the PNGs. Each image is
-prepared and finished on its own, so only the network sees the batch; in float32 the files
-are those that ``batch_size=1`` writes. Outputs are written to a sibling temporary folder
+runs on stacked batches (one image per call in float32, so that the files are those that
+``batch_size=1`` writes), threads write the PNGs. Each image is prepared and finished on its
+own. Outputs are written to a sibling temporary folder
 and moved into ``out_dir`` when all are done (:class:`~blindkit.evaluation.staging.StagedFolder`).
 """
 
@@ -318,7 +318,9 @@ def remove_objects(
         device: where to run the network.
         progress: show a progress bar on stderr.
         overwrite: replace outputs that already exist (refused otherwise, before any work).
-        batch_size: images of one processing size run through the network together.
+        batch_size: images of one processing size grouped together; under ``"bf16"`` they go
+            through the network in one call (in float32 one call per image, see
+            :mod:`~blindkit.evaluation.removal_batch`).
         workers: DataLoader processes that decode and resize, and threads that write
             (0: all in this process, one image after the other).
         precision: ``"32"`` or ``"bf16"``.

@@ -3,10 +3,17 @@
 Three stages overlap: DataLoader workers read each file and bring it to its processing size
 (:func:`~blindkit.evaluation.removal.prepare`); the calling process groups images of one
 processing size into batches, runs the network on them (channels-last on CPU and CUDA) and
-brings each result back to its image's size (:func:`~blindkit.evaluation.removal.finish`)
-as 8-bit pixels; a thread pool encodes and writes the PNGs (OpenCV releases the GIL). Images wait in per-size groups until a group is
-full; when more than :data:`BUFFER_BATCHES` batches' worth wait (many sizes), the fullest
-group runs early, so memory stays bounded on folders of mixed sizes.
+brings each result back to its image's size (:func:`~blindkit.evaluation.removal.finish`) as
+8-bit pixels; a thread pool encodes and writes the PNGs (OpenCV releases the GIL). Images
+wait in per-size groups until a group is full; when more than :data:`BUFFER_BATCHES`
+batches' worth wait (many sizes), the fullest group runs early, so memory stays bounded on
+folders of mixed sizes.
+
+At ``precision="32"`` the network is called one image at a time (the stages still overlap):
+oneDNN and cuDNN choose kernels by batch size, and a batched float32 result differs from a
+single one in the last bits, which moves 8-bit pixels and, rarely, a code. Per image, the
+files are the same at any batch size, worker count and folder mix. Under ``"bf16"`` the
+batches go through the network whole.
 """
 
 from __future__ import annotations
@@ -137,7 +144,12 @@ def run_batched(
         items = groups.pop(key)
         waiting -= len(items)
         batch = torch.stack([x for _, x, _, _ in items if x is not None]).to(dev)
-        recon = run_network(net, batch, precision).cpu()
+        if precision == "32":
+            # One image per call (see the module doc): batched, 126 of 128 COCO files
+            # differed from the one-at-a-time files in some pixels.
+            recon = torch.cat([run_network(net, x[None], precision) for x in batch]).cpu()
+        else:
+            recon = run_network(net, batch, precision).cpu()
         for (index, _, hw, _), r in zip(items, recon, strict=True):
             # Here, not in the writers: torch ops in other threads would start more OpenMP
             # threads than there are cores. The writers only encode (releasing the GIL).
