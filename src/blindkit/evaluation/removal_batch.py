@@ -159,7 +159,7 @@ def run_batched(
                 bar.update(1)
             else:
                 pending.append(pool.submit(write_uint8, targets[index], pixels))
-        settle(2 * batch_size)
+        settle(max(2 * batch_size, 4 * workers))  # writes in flight: the overlap
 
     try:
         for item in _items(loader):
