@@ -4,7 +4,8 @@
   protocol), latent leakage, a linear probe and codebook health; ``metrics.json`` +
   ``report.md`` + grids.
 * :func:`remove_objects`: mask-free removal, ``x -> D(E(x))`` for image files.
-* :func:`export_model`: the encoder or the whole autoencoder as ONNX or TorchScript.
+* :func:`export_model`: the encoder or the whole autoencoder as ONNX, a ``torch.export``
+  program (``.pt2``) or TorchScript.
 """
 
 from blindkit.evaluation.baselines import IdentityRestorer, OpenCVInpainter, Restorer
@@ -26,7 +27,8 @@ from blindkit.evaluation.probe import (
     train_linear_probe,
     wilson_interval,
 )
-from blindkit.evaluation.removal import RemovalError, decode_without_mask, remove_objects
+from blindkit.evaluation.removal import RemovalError, decode_without_mask
+from blindkit.evaluation.removal_batch import remove_objects
 from blindkit.evaluation.report import render_report, save_class_grid, write_report
 from blindkit.evaluation.runner import evaluate, machine_description
 from blindkit.evaluation.schema import METRICS_SCHEMA, SchemaError, validate
