@@ -22,6 +22,7 @@ from __future__ import annotations
 import difflib
 import importlib
 import inspect
+import math
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -289,6 +290,8 @@ def _check_ranges(cls: Any, init_args: Mapping[str, Any], where: str, source: st
             raise RecipeError(str(exc)) from None
     for key, low in LOWEST.items():
         value = init_args.get(key)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise RecipeError(f"{source}: {where}.{key}: must be a finite number, got {value!r}")
         if isinstance(value, (int, float)) and not isinstance(value, bool) and value < low:
             raise RecipeError(f"{source}: {where}.{key}: must be at least {low:g}, got {value!r}")
 

@@ -72,3 +72,17 @@ def test_bad_recipes_are_one_line(tmp_path: Path, text: str | bytes, message: st
     assert blindkit_main(["recipe", "validate", str(path)]) != 0
     err = capsys.readouterr().err
     assert message.split(" ")[0] in err and "Traceback" not in err and str(path) in err
+
+
+@pytest.mark.parametrize("value", [".nan", ".inf", "-.inf"])
+def test_a_non_finite_weight_is_refused_before_training(tmp_path, value) -> None:
+    from blindkit.recipe import RecipeError
+    from blindkit.recipe_check import check_recipe
+
+    path = tmp_path / "nan.yaml"
+    path.write_text(
+        "blindkit_recipe: 1\ncompose: [experiments/tiny_blind]\n"
+        f"model: {{init_args: {{omega: {value}}}}}\n"
+    )
+    with pytest.raises(RecipeError, match=r"model.init_args.omega: must be a finite number"):
+        check_recipe([path])

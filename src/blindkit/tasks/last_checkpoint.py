@@ -50,7 +50,7 @@ class SaveLastOnStop(Callback):
             return
         if getattr(cb, "_last_global_step_saved", -1) == trainer.global_step and path.is_file():
             return  # the checkpoint callback already holds this step
-        trainer.save_checkpoint(path)
+        trainer.save_checkpoint(path, weights_only=False)  # a full one: it resumes
         self.saved = path
 
     def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
