@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 
+from blindkit.errors import BlindkitError
 from blindkit.models.vqvae2 import VQVAE2
 
 __all__ = [
@@ -42,7 +43,7 @@ _LISTED = 3
 _TORCH_ADVICE = ("Please file an issue", "Check the documentation", "Re-running")
 
 
-class CheckpointError(ValueError):
+class CheckpointError(BlindkitError, ValueError):
     """A checkpoint is missing, unreadable, or not of the expected kind; names the file."""
 
 

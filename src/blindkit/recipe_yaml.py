@@ -12,10 +12,12 @@ from typing import Any
 
 import yaml
 
+from blindkit.errors import BlindkitError
+
 __all__ = ["MAX_EXPANDED_NODES", "RecipeError", "RecipeLoader", "check_structure", "yaml_reason"]
 
 
-class RecipeError(ValueError):
+class RecipeError(BlindkitError, ValueError):
     """A recipe is malformed; the message is one line naming the file and the key."""
 
 

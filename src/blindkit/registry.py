@@ -31,6 +31,8 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any, Literal, TypeVar, get_args
 
+from blindkit.errors import BlindkitError
+
 __all__ = [
     "ENTRY_POINT_GROUP",
     "KINDS",
@@ -62,11 +64,11 @@ PLUGIN_PATH_ENV = "BLINDKIT_PLUGINS"
 T = TypeVar("T")
 
 
-class RegistryError(LookupError):
+class RegistryError(BlindkitError, LookupError):
     """A name is unknown, duplicated, or of an unknown kind."""
 
 
-class PluginError(ImportError):
+class PluginError(BlindkitError, ImportError):
     """A plugin failed to import; the message names the plugin and the cause."""
 
 

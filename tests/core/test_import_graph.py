@@ -115,5 +115,36 @@ def test_no_import_cycle_in_src() -> None:
         pytest.fail("import cycles: " + "; ".join(" <-> ".join(c) for c in found))
 
 
-def test_the_registry_is_a_leaf() -> None:
-    assert graph()["blindkit.registry"] == set()
+def test_the_registry_imports_only_the_error_base() -> None:
+    g = graph()
+    assert g["blindkit.registry"] <= {"blindkit.errors"}
+    assert g["blindkit.errors"] == set()
+
+
+def test_every_blindkit_error_shares_one_base() -> None:
+    """Each error class blindkit raises on purpose is a BlindkitError and keeps its old base."""
+    import importlib
+    import inspect
+
+    from blindkit.errors import BlindkitError
+
+    found = {}
+    for name in modules():
+        if name.endswith("__main__"):
+            continue  # runs the command line
+        module = importlib.import_module(name)
+        for obj in vars(module).values():
+            if (
+                inspect.isclass(obj)
+                and issubclass(obj, Exception)
+                and obj.__module__ == name
+                and obj.__name__.endswith("Error")
+            ):
+                found[f"{name}.{obj.__name__}"] = obj
+    assert len(found) >= 15, sorted(found)
+    outside = [n for n, cls in found.items() if not issubclass(cls, BlindkitError)]
+    assert outside == [], outside
+    from blindkit.data.errors import MaskError
+    from blindkit.recipe import RecipeError
+
+    assert issubclass(MaskError, ValueError) and issubclass(RecipeError, ValueError)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from blindkit.cli import messages
 from blindkit.cli.experiment import EXPERIMENTS
+from blindkit.errors import BlindkitError
 from blindkit.registry import PLUGIN_PATH_ENV, PluginError, load_plugins
 from blindkit.trust import allow_import
 
@@ -122,6 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("blindkit: interrupted", file=sys.stderr)
         return 130
+    except BlindkitError as exc:  # every error blindkit raises on purpose: its first line
+        return messages.report("blindkit", exc)
     except Exception as exc:  # the last guard: a bug or an unforeseen input, still one line
         messages.print_details(exc)
         hint = "" if messages.VERBOSE else " (blindkit --verbose ... shows the traceback)"

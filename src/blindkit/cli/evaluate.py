@@ -68,9 +68,8 @@ def _db(value: float | None) -> str:
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit evaluate``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
-    from blindkit.checkpoint import CheckpointError
-    from blindkit.data.errors import DataError
-    from blindkit.evaluation import EvaluationError, evaluate
+    from blindkit.errors import BlindkitError
+    from blindkit.evaluation import evaluate
 
     inputs = [args.ckpt, args.baseline_ckpt, args.overlay_set, args.config]
     out = Path(args.out).resolve()
@@ -101,7 +100,7 @@ def main(argv: Sequence[str]) -> int:
             grid_images=args.grid_images,
             progress=not args.no_progress,
         )
-    except (CheckpointError, EvaluationError, DataError) as exc:
+    except BlindkitError as exc:  # checkpoints, data, evaluation: one line
         return report("blindkit evaluate", exc)
     except OSError as exc:
         return report("blindkit evaluate", f"cannot write {args.out}: {exc}", exc)

@@ -76,8 +76,9 @@ def main(argv: Sequence[str]) -> int:
     if problem is not None:
         print(f"blindkit export: error: {problem}", file=sys.stderr)
         return 2
-    from blindkit.checkpoint import CheckpointError, load_vqvae
-    from blindkit.evaluation.export import ExportError, export_model
+    from blindkit.checkpoint import load_vqvae
+    from blindkit.errors import BlindkitError
+    from blindkit.evaluation.export import export_model
 
     try:
         net = load_vqvae(args.ckpt)
@@ -89,7 +90,7 @@ def main(argv: Sequence[str]) -> int:
             example_size=args.example_size,
             opset=args.opset,
         )
-    except (CheckpointError, ExportError) as exc:
+    except BlindkitError as exc:  # checkpoint or exporter: one line
         print(f"blindkit export: error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {args.part} as {args.format} to {out}")

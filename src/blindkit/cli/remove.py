@@ -103,12 +103,12 @@ def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit remove``; returns the exit status."""
     args = build_parser().parse_args(list(argv))
     from blindkit.checkpoint import (
-        CheckpointError,
         load_checkpoint,
         train_size,
         vqvae_from_checkpoint,
     )
-    from blindkit.evaluation.removal import RemovalError, plan_outputs
+    from blindkit.errors import BlindkitError
+    from blindkit.evaluation.removal import plan_outputs
     from blindkit.evaluation.removal_batch import remove_objects
 
     previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill`: clean up as on Ctrl-C
@@ -143,7 +143,7 @@ def main(argv: Sequence[str]) -> int:
             workers=args.workers,
             precision=args.precision,
         )
-    except (CheckpointError, RemovalError) as exc:
+    except BlindkitError as exc:  # checkpoint, images, outputs: one line
         if _TERMINATED:  # a worker killed with us reads as an error; it is the signal
             return _interrupted(args.out, 143)
         print(f"blindkit remove: error: {exc}", file=sys.stderr)

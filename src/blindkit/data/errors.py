@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from blindkit.errors import BlindkitError
+
 __all__ = [
     "AnnotationError",
     "BadImageError",
@@ -13,7 +15,7 @@ __all__ = [
 ]
 
 
-class DataError(ValueError):
+class DataError(BlindkitError, ValueError):
     """Base of every data error in blindkit (a ``ValueError``, so argparse-style callers cope)."""
 
 

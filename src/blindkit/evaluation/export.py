@@ -43,6 +43,7 @@ from typing import Any, Literal
 import torch
 from torch import Tensor, nn
 
+from blindkit.errors import BlindkitError
 from blindkit.models.vqvae2 import VQVAE2, LatentEncoder
 
 __all__ = [
@@ -68,7 +69,7 @@ EXPORT_FORMATS: tuple[str, ...] = ("onnx", "pt2", "torchscript")
 ExportPart = Literal["encoder", "full"]
 
 
-class ExportError(RuntimeError):
+class ExportError(BlindkitError, RuntimeError):
     """Export failed or was asked for something unsupported; names the file and the part."""
 
 

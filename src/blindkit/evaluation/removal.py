@@ -35,6 +35,7 @@ from torch import Tensor
 
 from blindkit.data import io as data_io
 from blindkit.data.errors import DataError
+from blindkit.errors import BlindkitError
 from blindkit.models.vqvae2 import VQVAE2
 
 __all__ = [
@@ -64,7 +65,7 @@ Precision = Literal["32", "bf16"]
 PRECISIONS: tuple[str, ...] = ("32", "bf16")
 
 
-class RemovalError(ValueError):
+class RemovalError(BlindkitError, ValueError):
     """An input cannot be read or an output cannot be written; names the file."""
 
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from blindkit.errors import BlindkitError
+
 __all__ = ["METRICS_SCHEMA", "METRICS_VERSION", "SchemaError", "validate"]
 
 METRICS_VERSION = 1
@@ -183,7 +185,7 @@ METRICS_SCHEMA: dict[str, Any] = {
 }
 
 
-class SchemaError(ValueError):
+class SchemaError(BlindkitError, ValueError):
     """An instance does not follow the schema; the message names the JSON path."""
 
 

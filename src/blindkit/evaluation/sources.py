@@ -17,12 +17,14 @@ from typing import Any
 from torch import Tensor
 from torch.utils.data import DataLoader, Subset
 
+from blindkit.errors import BlindkitError
+
 __all__ = ["EvalSource", "EvaluationError", "overlay_set_sources", "recipe_sources"]
 
 RECIPE_CLASS = "all"
 
 
-class EvaluationError(ValueError):
+class EvaluationError(BlindkitError, ValueError):
     """Evaluation inputs are unusable; the message names the file, key or class."""
 
 

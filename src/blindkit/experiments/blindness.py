@@ -33,6 +33,7 @@ from typing import Any
 import torch
 import yaml
 
+from blindkit.errors import BlindkitError
 from blindkit.experiments.blindness_config import DATASETS, PRESETS, VARIANTS, BlindnessPreset
 
 __all__ = [
@@ -46,7 +47,7 @@ __all__ = [
 ]
 
 
-class BlindnessError(RuntimeError):
+class BlindnessError(BlindkitError, RuntimeError):
     """A stage of the harness failed; the message names the stage and where to look."""
 
 

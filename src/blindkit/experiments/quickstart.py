@@ -32,6 +32,7 @@ from typing import Any
 import torch
 import yaml
 
+from blindkit.errors import BlindkitError
 from blindkit.experiments.quickstart_report import headline, print_headline, write_quickstart_report
 
 __all__ = ["PRESETS", "Preset", "QuickstartError", "main", "run_quickstart"]
@@ -39,7 +40,7 @@ __all__ = ["PRESETS", "Preset", "QuickstartError", "main", "run_quickstart"]
 RECIPE = "quickstart"
 
 
-class QuickstartError(RuntimeError):
+class QuickstartError(BlindkitError, RuntimeError):
     """A stage of the quickstart failed; the message names the stage and where to look."""
 
 

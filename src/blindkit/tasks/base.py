@@ -15,12 +15,13 @@ from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
 
 from blindkit.checkpoint import NET_CONFIG_KEY, TRAIN_SIZE_KEY
+from blindkit.errors import BlindkitError
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 
 __all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "save_image_grid"]
 
 
-class NonFiniteLossError(FloatingPointError):
+class NonFiniteLossError(BlindkitError, FloatingPointError):
     """A loss term became NaN or infinite; the message names the step and the term."""
 
 

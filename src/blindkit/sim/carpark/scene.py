@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 import torch
 from torch import Tensor
 
+from blindkit.errors import BlindkitError
 from blindkit.sim.carpark.cars import (
     ParkedCar,
     car_boxes,
@@ -48,7 +49,7 @@ FLOOR_CUE_COLOURS: tuple[tuple[float, float, float], ...] = (
 )
 
 
-class SimError(ValueError):
+class SimError(BlindkitError, ValueError):
     """Bad simulator input (a malformed run name, an unknown camera, a bad option)."""
 
 
