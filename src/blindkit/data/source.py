@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import torch
 from torch import Tensor
 
 from blindkit.data.class_sets import ClassSet
@@ -290,11 +289,6 @@ class Source(ABC):
 def relative_key(path: str | os.PathLike[str], root: str | os.PathLike[str]) -> str:
     """``path`` relative to ``root`` in POSIX form (the key of :class:`ImageRef`)."""
     return Path(os.path.relpath(path, root)).as_posix()
-
-
-def empty_mask(size: tuple[int, int]) -> Tensor:
-    """A ``(1, H, W)`` zero mask."""
-    return torch.zeros(1, *size)
 
 
 # Every overlay source and mask provider is a Source (checked when it is registered).
