@@ -25,15 +25,26 @@ from pathlib import Path
 __all__ = ["existing_outputs", "move_into", "sibling", "staged"]
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def sibling(path: Path, what: str) -> Path:
     """A new hidden folder beside ``path`` (``.NAME.WHAT-xxxx``), creating the parents.
+
+    It gets the permissions of an ordinary new folder (``mkdtemp`` makes it private), since a
+    staged folder may be renamed into place as the result itself.
 
     Raises:
         OSError: the parent folder cannot be made or written.
     """
     parent = path.absolute().parent
     parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{path.absolute().name}.{what}-", dir=parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.absolute().name}.{what}-", dir=parent))
+    os.chmod(tmp, 0o777 & ~_umask())
+    return tmp
 
 
 def _replace_folder(new: Path, target: Path) -> None:
@@ -65,16 +76,18 @@ def staged(target: str | os.PathLike[str]) -> Iterator[Path]:
 
 
 def move_into(new: Path, target: Path, names: Sequence[str]) -> None:
-    """Move the files ``names`` of the complete folder ``new`` into ``target``.
+    """Move the files (or folders) ``names`` of the complete folder ``new`` into ``target``.
 
     Files of ``target`` not in ``names`` are kept; the old ``names`` go only after every new
     file is in ``target``'s file system, so the window left for an interruption is a few
-    renames.
+    renames. The old entries leave in reverse order and the new ones arrive in order, so the
+    last name (a manifest, say) is the first to go and the last to come: a folder caught
+    half-way never shows it beside incomplete files.
     """
     target.mkdir(parents=True, exist_ok=True)
     old = sibling(target, "old")
     try:
-        for name in names:
+        for name in reversed(names):
             if (target / name).exists():
                 os.replace(target / name, old / name)
         for name in names:

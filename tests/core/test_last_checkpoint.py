@@ -106,15 +106,6 @@ def test_max_time_saves_last_ckpt(tmp_path):
 
 def test_no_checkpoint_callback_no_file(tmp_path):
     model, dm = _task()
-    trainer = pl.Trainer(
-        default_root_dir=tmp_path,
-        accelerator="cpu",
-        logger=False,
-        enable_progress_bar=False,
-        enable_checkpointing=False,
-        max_steps=2,
-        limit_val_batches=0,
-    )
-    ensure_last_checkpoint(trainer)
+    trainer = _trainer(tmp_path, enable_checkpointing=False, max_steps=2)
     trainer.fit(model, dm)
     assert not list(tmp_path.rglob("*.ckpt"))

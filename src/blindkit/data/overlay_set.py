@@ -31,7 +31,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypedDict
@@ -42,6 +41,7 @@ from torch.utils.data import Dataset
 from blindkit.data.errors import DataError, OverlaySetError
 from blindkit.data.io import read_image, write_png
 from blindkit.data.masks import read_mask
+from blindkit.outputs import move_into, sibling
 
 __all__ = [
     "FORMAT_VERSION",
@@ -126,11 +126,16 @@ def write_overlay_set(
         json.dumps(meta)
     except (TypeError, ValueError) as exc:
         raise OverlaySetError(f"meta is not JSON-serialisable: {exc}") from exc
-    new = _sibling(root, "writing")
+    try:
+        new = sibling(root, "writing")
+    except OSError as exc:
+        raise OverlaySetError(f"cannot write beside {root}: {exc}") from None
     try:
         _write_samples(new, samples, meta, seed)
-        root.mkdir(exist_ok=True)
-        _swap_in(new, root)
+        try:  # the manifest last: a folder caught half-way never looks like a complete set
+            move_into(new, root, (*_SET_FOLDERS, MANIFEST))
+        except OSError as exc:
+            raise OverlaySetError(f"cannot write {root}: {exc}") from None
     finally:
         shutil.rmtree(new, ignore_errors=True)
     return root
@@ -164,33 +169,6 @@ def check_overlay_set_out(out_dir: str | os.PathLike[str], overwrite: bool = Fal
             if not parent.is_dir():
                 raise OverlaySetError(f"cannot write {root}: {parent} is a file")
             break
-
-
-def _sibling(root: Path, what: str) -> Path:
-    """A new hidden folder beside ``root`` (same file system, so renames are atomic)."""
-    parent = root.absolute().parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        return Path(tempfile.mkdtemp(prefix=f".{root.absolute().name}.{what}-", dir=parent))
-    except OSError as exc:
-        raise OverlaySetError(f"cannot write beside {root}: {exc}") from None
-
-
-def _swap_in(new: Path, root: Path) -> None:
-    """Move the complete set in ``new`` into ``root``, replacing the set there.
-
-    The old manifest goes first and the new one last, so a folder caught half-way never looks
-    like a complete set.
-    """
-    old = _sibling(root, "old")
-    try:
-        for name in (MANIFEST, *_SET_FOLDERS):
-            if (root / name).exists():
-                os.replace(root / name, old / name)
-        for name in (*_SET_FOLDERS, MANIFEST):
-            os.replace(new / name, root / name)
-    finally:
-        shutil.rmtree(old, ignore_errors=True)
 
 
 def _write_samples(

@@ -22,17 +22,12 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 from pathlib import Path
 from types import TracebackType
 
+from blindkit.outputs import sibling
+
 __all__ = ["StagedFolder"]
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 class StagedFolder:
@@ -58,18 +53,13 @@ class StagedFolder:
         return self._tmp
 
     def __enter__(self) -> StagedFolder:
-        parent = self.target.absolute().parent
-        parent.mkdir(parents=True, exist_ok=True)
-        prefix = f".{self.target.name}.partial-"
         try:
-            self._tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+            self._tmp = sibling(self.target, "partial")
         except PermissionError:
             if not self.target.is_dir():
                 raise
             # A writable target under a read-only folder: stage inside it (same file system).
-            self._tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=self.target))
-        # mkdtemp makes the folder private (0700); the target gets the usual permissions.
-        os.chmod(self._tmp, 0o777 & ~_umask())
+            self._tmp = sibling(self.target / self.target.name, "partial")
         return self
 
     def __exit__(
@@ -103,7 +93,7 @@ class StagedFolder:
                 except OSError:  # created meanwhile: fall back to file by file
                     pass
             self.target.mkdir(parents=True, exist_ok=True)
-            for name in self._names:
+            for name in self._names:  # files: each os.replace is atomic, no old copy needed
                 if (tmp / name).exists():
                     os.replace(tmp / name, self.target / name)
         finally:
