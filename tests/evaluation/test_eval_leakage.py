@@ -8,7 +8,7 @@ import torch
 from blindkit.checkpoint import load_vqvae
 from blindkit.data import SyntheticShapes
 from blindkit.evaluation.codebook import CodebookCounter, perplexity
-from blindkit.evaluation.leakage import LeakageAccumulator, grid_mask, latent_leakage
+from blindkit.evaluation.leakage import LatentLeakage, grid_mask, latent_leakage
 from blindkit.models import QuantizerOutput, VQVAE2Encoding
 
 
@@ -60,7 +60,7 @@ def test_leakage_inside_and_outside_the_mask() -> None:
 def test_accumulator_skips_empty_masks() -> None:
     z4, z8 = torch.zeros(2, 4, 4, dtype=torch.long), torch.zeros(2, 8, 8, dtype=torch.long)
     mask = torch.cat([_mask_top_left(), torch.zeros(1, 1, 32, 32)])
-    acc = LeakageAccumulator()
+    acc = LatentLeakage()
     acc.update(_encoding(z4, z8), _encoding(z4, z8), mask)
     s = acc.summary()
     assert s["n_images"] == 2 and s["skipped"] == {"inside": 1, "outside": 0, "whole": 0}
@@ -97,7 +97,7 @@ def test_real_network_leaks_where_the_object_is(tiny_ckpts: dict[str, Path]) -> 
     for level in ("top", "bottom"):
         assert same[level]["whole"]["abs_diff"].max().item() == 0.0
         assert same[level]["whole"]["identical"].min().item() == 1.0
-    acc = LeakageAccumulator()
+    acc = LatentLeakage()
     acc.update(enc_c, net.encode(x_o, update=False), m)
     ident = acc.summary()["identical_codes"]["bottom"]  # type: ignore[index]
     # Barely trained (2 steps), the encoder is far from blind: codes change under the object.
@@ -111,14 +111,14 @@ def test_shift_ratio_by_hand() -> None:
     bot_c[1] = 4  # images 0 and 2 are one background (0), image 1 another (4)
     bot_o = bot_c.clone()
     bot_o[:, 0, :] += 2  # the object moves one row of 8 of the bottom grid by 2
-    acc = LeakageAccumulator()
+    acc = LatentLeakage()
     acc.update(_encoding(top, bot_c), _encoding(top, bot_o), torch.zeros(3, 1, 32, 32))
     # latent: [top (upsampled) ; bottom] = 8 channels; the shift is 2 on 1/8 of the bottom
     # half: 2 * (1/8) * (1/2) per image; the spread |e_0 - e_1| = |e_1 - e_2| = 4 on the half
     shift, spread = 2 * (1 / 8) * 0.5, 4 * 0.5
     assert acc.shift_ratio() == pytest.approx(shift / spread)
     assert acc.summary()["latent_shift_ratio"] == pytest.approx(shift / spread)
-    same = LeakageAccumulator()
+    same = LatentLeakage()
     same.update(
         _encoding(top[:2], bot_c[[0, 0]]),
         _encoding(top[:2], bot_o[[0, 0]]),

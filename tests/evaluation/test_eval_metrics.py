@@ -10,8 +10,8 @@ from torchmetrics.functional.image import peak_signal_noise_ratio
 from blindkit.evaluation.baselines import IdentityRestorer, OpenCVInpainter
 from blindkit.evaluation.metrics import (
     PSNR_CAP_DB,
-    RegionAccumulator,
-    masked_mse,
+    RegionMetrics,
+    per_image_mse,
     psnr_from_mse,
     region_metrics,
 )
@@ -41,9 +41,9 @@ def test_masked_psnr_on_a_known_pair() -> None:
     assert m["whole"]["mse"].item() == pytest.approx((4 * 0.25 + 60 * 0.01) / 64)
 
 
-def test_masked_mse_does_not_count_zeros_outside_the_mask() -> None:
+def test_per_image_mse_does_not_count_zeros_outside_the_mask() -> None:
     pred, target, mask = _known_pair()
-    mse, area = masked_mse(pred * mask, target, mask)
+    mse, area = per_image_mse(pred * mask, target, mask)
     # A mean over all pixels with zeros outside would give 4 * 0.25 / 64; ours is 0.25.
     assert mse.item() == pytest.approx(0.25)
     assert area.item() == 4
@@ -64,8 +64,8 @@ def test_empty_mask_is_skipped_and_counted() -> None:
     pred2 = torch.cat([pred, torch.full_like(pred, 0.3)])
     target2 = torch.cat([target, target])
     mask2 = torch.cat([mask, torch.zeros_like(mask)])
-    acc = RegionAccumulator()
-    acc.update(region_metrics(pred2, target2, mask2))
+    acc = RegionMetrics()
+    acc.update(pred2, target2, mask2)
     means = acc.means()
     assert means["inside"].n == 1 and means["inside"].skipped == 1
     assert means["inside"].mse == pytest.approx(0.25)  # the empty image adds nothing
@@ -75,8 +75,8 @@ def test_empty_mask_is_skipped_and_counted() -> None:
 
 def test_full_mask_skips_outside_and_nothing_scored_gives_none() -> None:
     x = torch.rand(1, 3, 8, 8)
-    acc = RegionAccumulator()
-    acc.update(region_metrics(x, x * 0.5, torch.ones(1, 1, 8, 8)))
+    acc = RegionMetrics()
+    acc.update(x, x * 0.5, torch.ones(1, 1, 8, 8))
     means = acc.means()
     assert means["outside"].n == 0 and means["outside"].skipped == 1
     assert means["outside"].psnr is None and means["inside"].psnr is not None
@@ -89,7 +89,7 @@ def test_psnr_of_an_exact_match_is_capped() -> None:
 
 def test_shape_errors_name_the_shapes() -> None:
     with pytest.raises(ValueError, match=r"weight must be \(B, 1, H, W\)"):
-        masked_mse(torch.rand(1, 3, 8, 8), torch.rand(1, 3, 8, 8), torch.rand(1, 3, 8, 8))
+        per_image_mse(torch.rand(1, 3, 8, 8), torch.rand(1, 3, 8, 8), torch.rand(1, 3, 8, 8))
 
 
 def test_opencv_inpainting_uses_the_mask() -> None:

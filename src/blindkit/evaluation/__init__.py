@@ -2,7 +2,8 @@
 
 * :func:`evaluate`: blindness measured against mask-given inpainting (the paper's Table IV
   protocol), latent leakage, a linear probe and codebook health; ``metrics.json`` +
-  ``report.md`` + grids.
+  ``report.md`` + grids. The figures are ``torchmetrics.Metric`` s (:class:`RegionMetrics`,
+  :class:`MaskedPSNR`, :class:`LatentLeakage`, :class:`ProbeFeatures`).
 * :func:`remove_objects`: mask-free removal, ``x -> D(E(x))`` for image files.
 * :func:`export_model`: the encoder or the whole autoencoder as ONNX, a ``torch.export``
   program (``.pt2``) or TorchScript.
@@ -11,17 +12,19 @@
 from blindkit.evaluation.baselines import IdentityRestorer, OpenCVInpainter, Restorer
 from blindkit.evaluation.codebook import CodebookCounter, perplexity
 from blindkit.evaluation.export import ExportError, Reconstructor, export_model, export_module
-from blindkit.evaluation.leakage import LeakageAccumulator, grid_mask, latent_leakage
+from blindkit.evaluation.leakage import LatentLeakage, grid_mask, latent_leakage
 from blindkit.evaluation.metrics import (
     DATA_RANGE,
     PSNR_CAP_DB,
-    RegionAccumulator,
-    masked_l1,
-    masked_mse,
+    MaskedPSNR,
+    RegionMetrics,
+    per_image_l1,
+    per_image_mse,
     psnr_from_mse,
     region_metrics,
 )
 from blindkit.evaluation.probe import (
+    ProbeFeatures,
     ProbeResult,
     probe_features,
     train_linear_probe,
@@ -42,11 +45,13 @@ __all__ = [
     "EvaluationError",
     "ExportError",
     "IdentityRestorer",
-    "LeakageAccumulator",
+    "LatentLeakage",
+    "MaskedPSNR",
     "OpenCVInpainter",
+    "ProbeFeatures",
     "ProbeResult",
     "Reconstructor",
-    "RegionAccumulator",
+    "RegionMetrics",
     "RemovalError",
     "Restorer",
     "SchemaError",
@@ -57,8 +62,8 @@ __all__ = [
     "grid_mask",
     "latent_leakage",
     "machine_description",
-    "masked_l1",
-    "masked_mse",
+    "per_image_l1",
+    "per_image_mse",
     "perplexity",
     "probe_features",
     "psnr_from_mse",

@@ -18,21 +18,32 @@ The **latent shift ratio** puts the shift on a scale: ``mean |e(x_c') - e(x_c)|`
 whole latent, divided by ``mean |e(x_i) - e(x_j)|`` over pairs of *different* held-out images
 (neighbours in a batch whose clean latents differ). 0 is perfectly blind; it is comparable
 between networks whose latents have different scales.
+
+:class:`LatentLeakage` accumulates these as a ``torchmetrics.Metric``: per-image figures in
+list states (``"cat"``), the shift and spread as float64 sums, counts as sums, so it
+accumulates over batches and synchronises across DDP ranks. The spread pairs neighbours
+*within* a batch, so the shift ratio depends on how the images were batched; the region
+figures do not.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+from torchmetrics import Metric
 
-from blindkit.evaluation.metrics import REGIONS, region_weights, weighted_mean
+from blindkit.evaluation.metrics import (
+    REGIONS,
+    fsum_mean,
+    region_weights,
+    weighted_mean,
+)
 from blindkit.models.vqvae2 import VQVAE2Encoding
 
-__all__ = ["LEVELS", "LeakageAccumulator", "grid_mask", "latent_leakage"]
+__all__ = ["LEVELS", "LatentLeakage", "grid_mask", "latent_leakage"]
 
 LEVELS: tuple[str, ...] = ("top", "bottom")
 
@@ -86,23 +97,52 @@ def latent_leakage(
     return out
 
 
-@dataclass
-class LeakageAccumulator:
-    """Averages :func:`latent_leakage` over images, skipping empty regions.
+_STATS = ("abs_diff", "identical")
+
+
+def _key(stat: str, level: str, region: str) -> str:
+    return f"{stat}_{level}_{region}"
+
+
+class LatentLeakage(Metric):
+    """Averages :func:`latent_leakage` over images, skipping empty regions; the shift ratio.
+
+    :meth:`compute` returns the same dict as :meth:`summary`.
 
     Args:
         min_area: a region covering fewer image pixels than this is skipped for that image.
+        kwargs: ``torchmetrics.Metric`` options (``process_group``, ...).
     """
 
-    min_area: float = 1.0
-    _values: dict[str, list[float]] = field(default_factory=dict)
-    _scale: dict[str, list[float]] = field(default_factory=lambda: {lv: [] for lv in LEVELS})
-    _shift: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
-    skipped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REGIONS, 0))
-    n_images: int = 0
+    is_differentiable = False
+    full_state_update = False
+    higher_is_better: bool | None = None
+    n_images: Tensor
+    shift_sum: Tensor
+    shift_n: Tensor
+    spread_sum: Tensor
+    spread_n: Tensor
+
+    def __init__(self, min_area: float = 1.0, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.min_area = float(min_area)
+        for stat in _STATS:
+            for level in LEVELS:
+                for region in REGIONS:
+                    self.add_state(_key(stat, level, region), default=[], dist_reduce_fx="cat")
+        for level in LEVELS:
+            self.add_state(f"scale_{level}", default=[], dist_reduce_fx="cat")
+        for region in REGIONS:
+            self.add_state(f"skipped_{region}", default=_zero(torch.long), dist_reduce_fx="sum")
+        self.add_state("n_images", default=_zero(torch.long), dist_reduce_fx="sum")
+        # sum |e_c' - e_c| over images, images, sum of neighbour spreads, neighbour pairs
+        self.add_state("shift_sum", default=_zero(torch.float64), dist_reduce_fx="sum")
+        self.add_state("shift_n", default=_zero(torch.long), dist_reduce_fx="sum")
+        self.add_state("spread_sum", default=_zero(torch.float64), dist_reduce_fx="sum")
+        self.add_state("spread_n", default=_zero(torch.long), dist_reduce_fx="sum")
 
     def update(self, clean: VQVAE2Encoding, overlay: VQVAE2Encoding, mask: Tensor) -> None:
-        """Add one batch."""
+        """Add one batch: the encodings of ``x_c`` and ``x_c'`` and the image-size mask."""
         per_image = latent_leakage(clean, overlay, mask)
         self.n_images += mask.shape[0]
         for level in LEVELS:
@@ -110,31 +150,32 @@ class LeakageAccumulator:
                 fig = per_image[level][region]
                 keep = fig["area"] >= self.min_area
                 if level == LEVELS[0]:
-                    self.skipped[region] += int((~keep).sum())
-                for stat in ("abs_diff", "identical"):
-                    key = f"{stat}/{level}/{region}"
-                    self._values.setdefault(key, []).extend(fig[stat][keep].double().tolist())
+                    name = f"skipped_{region}"
+                    setattr(self, name, getattr(self, name) + (~keep).sum())
+                for stat in _STATS:
+                    getattr(self, _key(stat, level, region)).append(fig[stat][keep])
         for level, (q_c, _) in _levels(clean).items():
-            self._scale[level].extend(q_c.detach().float().abs().flatten(1).mean(1).tolist())
+            getattr(self, f"scale_{level}").append(q_c.detach().float().abs().flatten(1).mean(1))
         e_c, e_o = clean.latent().detach().float(), overlay.latent().detach().float()
-        self._shift[0] += float((e_o - e_c).abs().flatten(1).mean(1).sum())
-        self._shift[1] += e_c.shape[0]
+        self.shift_sum += (e_o - e_c).abs().flatten(1).mean(1).sum().double()
+        self.shift_n += e_c.shape[0]
         if e_c.shape[0] > 1:
             between = (e_c[1:] - e_c[:-1]).abs().flatten(1).mean(1)
             differ = between > 0  # the same background pasted twice is no pair of images
-            self._shift[2] += float(between[differ].sum())
-            self._shift[3] += int(differ.sum())
+            self.spread_sum += between[differ].sum().double()
+            self.spread_n += differ.sum()
 
     def shift_ratio(self) -> float | None:
         """The latent shift ratio (``None`` without two different images)."""
-        n_shift, n_pairs = self._shift[1], self._shift[3]
-        if n_shift == 0 or n_pairs == 0 or self._shift[2] <= 0:
+        n_shift, n_pairs = int(self.shift_n), int(self.spread_n)
+        shift, spread = float(self.shift_sum), float(self.spread_sum)
+        if n_shift == 0 or n_pairs == 0 or spread <= 0:
             return None
-        return (self._shift[0] / n_shift) / (self._shift[2] / n_pairs)
+        return (shift / n_shift) / (spread / n_pairs)
 
-    def _mean(self, key: str) -> float | None:
-        vals = self._values.get(key, [])
-        return math.fsum(vals) / len(vals) if vals else None
+    def compute(self) -> dict[str, object]:
+        """The figures of :meth:`summary` (synchronised across ranks under DDP)."""
+        return self._figures()
 
     def summary(self) -> dict[str, object]:
         """JSON-ready figures.
@@ -146,16 +187,24 @@ class LeakageAccumulator:
             ``latent_abs_mean`` is the mean ``|e_c|``, the scale ``latent_abs_diff`` is read
             against; ``latent_shift_ratio`` the shift over the spread between images.
         """
+        return self.compute()
 
+    def _figures(self) -> dict[str, object]:
         def table(stat: str) -> dict[str, dict[str, float | None]]:
-            return {lv: {r: self._mean(f"{stat}/{lv}/{r}") for r in REGIONS} for lv in LEVELS}
+            return {
+                lv: {r: fsum_mean(getattr(self, _key(stat, lv, r))) for r in REGIONS}
+                for lv in LEVELS
+            }
 
-        scale = {lv: (math.fsum(v) / len(v) if v else None) for lv, v in self._scale.items()}
         return {
             "latent_abs_diff": table("abs_diff"),
             "identical_codes": table("identical"),
-            "latent_abs_mean": scale,
+            "latent_abs_mean": {lv: fsum_mean(getattr(self, f"scale_{lv}")) for lv in LEVELS},
             "latent_shift_ratio": self.shift_ratio(),
-            "n_images": self.n_images,
-            "skipped": dict(self.skipped),
+            "n_images": int(self.n_images),
+            "skipped": {r: int(getattr(self, f"skipped_{r}")) for r in REGIONS},
         }
+
+
+def _zero(dtype: torch.dtype) -> Tensor:
+    return torch.tensor(0, dtype=dtype)

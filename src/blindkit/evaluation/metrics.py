@@ -15,28 +15,39 @@ per-image figures (the PSNR mean is the mean of per-image PSNRs, the usual conve
 
 PSNR of an exact match is infinite; it is capped at :data:`PSNR_CAP_DB` (an MSE floor of
 ``1e-10``) so that means and JSON stay finite.
+
+The accumulators are ``torchmetrics.Metric`` s: :class:`RegionMetrics` (every region and
+figure, what ``blindkit evaluate`` reports) and :class:`MaskedPSNR` (one region's PSNR, what
+the validation of :class:`~blindkit.tasks.BlindTask` logs). They keep the per-image figures
+in list states (``dist_reduce_fx="cat"``) and the skipped counts in sum states, so they
+accumulate over batches and synchronise across DDP ranks; the means are taken with
+``math.fsum`` of all per-image figures, so they do not depend on how the images were split
+into batches or ranks. torchmetrics' own ``PeakSignalNoiseRatio(dim=(1, 2, 3))`` gives the
+whole-image PSNR only up to float rounding and without the cap, so it is not used for the
+report's figures (``tests/evaluation/test_eval_metrics.py`` compares the two).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import torch
 from torch import Tensor
+from torchmetrics import Metric
 
 __all__ = [
     "DATA_RANGE",
     "METRICS",
     "PSNR_CAP_DB",
     "REGIONS",
+    "MaskedPSNR",
     "MetricMeans",
     "Region",
-    "RegionAccumulator",
-    "masked_l1",
-    "masked_mse",
+    "RegionMetrics",
+    "per_image_l1",
+    "per_image_mse",
     "psnr_from_mse",
     "region_metrics",
     "region_weights",
@@ -78,8 +89,11 @@ def weighted_mean(values: Tensor, weight: Tensor) -> tuple[Tensor, Tensor]:
     return total / (area * values.shape[1]).clamp_min(1e-12), area
 
 
-def masked_l1(pred: Tensor, target: Tensor, weight: Tensor) -> tuple[Tensor, Tensor]:
-    """Per-image mean absolute error over the weighted pixels.
+def per_image_l1(pred: Tensor, target: Tensor, weight: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-image mean absolute error over the weighted pixels (a figure per image, not a loss).
+
+    Not the loss :func:`blindkit.losses.masked_mse` (one scalar over the batch, arguments
+    ``(target, pred, weight)``): these return one figure per image and its area.
 
     Args:
         pred: ``(B, C, H, W)``.
@@ -94,8 +108,8 @@ def masked_l1(pred: Tensor, target: Tensor, weight: Tensor) -> tuple[Tensor, Ten
     return weighted_mean((pred.float() - target.float()).abs(), weight)
 
 
-def masked_mse(pred: Tensor, target: Tensor, weight: Tensor) -> tuple[Tensor, Tensor]:
-    """Per-image mean squared error over the weighted pixels; see :func:`masked_l1`."""
+def per_image_mse(pred: Tensor, target: Tensor, weight: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-image mean squared error over the weighted pixels; see :func:`per_image_l1`."""
     _check(pred, target, weight)
     return weighted_mean((pred.float() - target.float()).pow(2), weight)
 
@@ -136,8 +150,8 @@ def region_metrics(
     out: dict[str, dict[str, Tensor]] = {}
     for region in REGIONS:
         w = region_weights(mask, region)  # type: ignore[arg-type]
-        l1, area = masked_l1(pred, target, w)
-        mse, _ = masked_mse(pred, target, w)
+        l1, area = per_image_l1(pred, target, w)
+        mse, _ = per_image_mse(pred, target, w)
         out[region] = {"l1": l1, "mse": mse, "psnr": psnr_from_mse(mse, data_range), "area": area}
     return out
 
@@ -171,46 +185,156 @@ class MetricMeans:
         }
 
 
-@dataclass
-class RegionAccumulator:
-    """Collects per-image figures of one method over batches and averages them.
+def cat_state(state: list[Tensor] | Tensor) -> Tensor:
+    """A list state as one flat tensor (after a DDP sync it is a tensor already)."""
+    if isinstance(state, Tensor):
+        return state.flatten()
+    if not state:
+        return torch.zeros(0)
+    return torch.cat([s.flatten() for s in state])
+
+
+def fsum_mean(state: list[Tensor] | Tensor) -> float | None:
+    """``math.fsum`` mean of a list state (``None`` when empty): exact, order-independent."""
+    values = cat_state(state).double().tolist()
+    if not values:
+        return None
+    return float(math.fsum(values) / len(values))
+
+
+class _PerImageMetric(Metric):
+    """Shared settings: per-image figures, never differentiated."""
+
+    is_differentiable = False
+    full_state_update = False
+    higher_is_better: bool | None = None
+
+    def _add_list(self, name: str) -> None:
+        self.add_state(name, default=[], dist_reduce_fx="cat")
+
+    def _add_count(self, name: str) -> None:
+        self.add_state(name, default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
+
+    def _list(self, name: str) -> list[Tensor] | Tensor:
+        return getattr(self, name)
+
+    def _append(self, name: str, values: Tensor) -> None:
+        state = getattr(self, name)
+        state.append(values.detach())
+
+    def _add(self, name: str, count: Tensor) -> None:
+        setattr(self, name, getattr(self, name) + count)
+
+    def _count(self, name: str) -> int:
+        return int(getattr(self, name))
+
+
+class RegionMetrics(_PerImageMetric):
+    """L1, MSE and PSNR inside M, outside M and over the whole image, averaged over images.
+
+    Each :meth:`update` takes a batch of restorations, clean images and masks and keeps every
+    scored image's figures (:func:`region_metrics`); an image whose region has less than
+    ``min_area`` pixels of weight is counted in ``skipped`` for that region, not scored.
+    :meth:`compute` returns ``{region: MetricMeans}``.
 
     Args:
         min_area: a region with less total weight (pixels) than this is empty and skipped.
+        data_range: peak value of the images.
+        kwargs: ``torchmetrics.Metric`` options (``process_group``, ``sync_on_compute``, ...).
+
+    Example:
+        >>> import torch
+        >>> metric = RegionMetrics()
+        >>> mask = torch.zeros(2, 1, 8, 8)
+        >>> mask[0, :, :4] = 1  # the second image has no region inside M
+        >>> metric.update(torch.full((2, 3, 8, 8), 0.1), torch.zeros(2, 3, 8, 8), mask)
+        >>> means = metric.compute()
+        >>> round(means["inside"].psnr, 6), means["inside"].n, means["inside"].skipped
+        (20.0, 1, 1)
     """
 
-    min_area: float = 1.0
-    values: dict[str, dict[str, list[float]]] = field(
-        default_factory=lambda: {r: {m: [] for m in METRICS} for r in REGIONS}
-    )
-    skipped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REGIONS, 0))
+    def __init__(self, min_area: float = 1.0, data_range: float = DATA_RANGE, **kwargs: Any):
+        super().__init__(**kwargs)
+        self.min_area, self.data_range = float(min_area), float(data_range)
+        for region in REGIONS:
+            for m in METRICS:
+                self._add_list(f"{region}_{m}")
+            self._add_count(f"{region}_skipped")
 
-    def update(self, per_image: dict[str, dict[str, Tensor]]) -> None:
-        """Add one batch of :func:`region_metrics` output; empty regions are counted, not scored."""
+    def update(self, pred: Tensor, target: Tensor, mask: Tensor) -> None:
+        """Add one batch: ``(B, C, H, W)`` restorations and clean images, ``(B, 1, H, W)`` M."""
+        per_image = region_metrics(pred, target, mask, self.data_range)
         for region in REGIONS:
             figures = per_image[region]
             keep = figures["area"] >= self.min_area
-            self.skipped[region] += int((~keep).sum())
+            self._add(f"{region}_skipped", (~keep).sum())
             for m in METRICS:
-                self.values[region][m].extend(figures[m][keep].double().tolist())
+                self._append(f"{region}_{m}", figures[m][keep])
 
-    def means(self) -> dict[str, MetricMeans]:
-        """``{region: MetricMeans}``."""
+    def compute(self) -> dict[str, MetricMeans]:
+        """``{region: MetricMeans}``: means of the per-image figures of the scored images."""
         return {
             r: MetricMeans(
-                l1=_mean(self.values[r]["l1"]),
-                mse=_mean(self.values[r]["mse"]),
-                psnr=_mean(self.values[r]["psnr"]),
-                n=len(self.values[r]["l1"]),
-                skipped=self.skipped[r],
+                l1=fsum_mean(self._list(f"{r}_l1")),
+                mse=fsum_mean(self._list(f"{r}_mse")),
+                psnr=fsum_mean(self._list(f"{r}_psnr")),
+                n=int(cat_state(self._list(f"{r}_l1")).numel()),
+                skipped=self._count(f"{r}_skipped"),
             )
             for r in REGIONS
         }
 
+    def means(self) -> dict[str, MetricMeans]:
+        """The same as :meth:`compute`."""
+        return self.compute()
 
-def _mean(values: Iterable[float]) -> float | None:
-    vals = list(values)
-    if not vals:
-        return None
-    out = math.fsum(vals) / len(vals)
-    return float(out)
+
+class MaskedPSNR(_PerImageMetric):
+    """The mean over images of the per-image PSNR of one region (capped at 100 dB).
+
+    The figure of :class:`RegionMetrics` for one region, as a tensor that Lightning can log
+    (``self.log(name, metric)``): what :class:`~blindkit.tasks.BlindTask` logs as
+    ``val/psnr_inside`` and ``val/psnr_outside``. Images whose region has less than
+    ``min_area`` pixels of weight are skipped and counted (:attr:`skipped_images`).
+    :meth:`compute` is NaN before any image was scored.
+
+    Args:
+        region: ``"inside"`` (M), ``"outside"`` (1 - M) or ``"whole"``.
+        min_area: a region with less total weight (pixels) than this is skipped.
+        data_range: peak value of the images.
+        kwargs: ``torchmetrics.Metric`` options.
+    """
+
+    higher_is_better = True
+
+    def __init__(
+        self,
+        region: Region = "inside",
+        min_area: float = 1.0,
+        data_range: float = DATA_RANGE,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if region not in REGIONS:
+            raise ValueError(f"region must be one of {REGIONS}, got {region!r}")
+        self.region: Region = region
+        self.min_area, self.data_range = float(min_area), float(data_range)
+        self._add_list("psnr")
+        self._add_count("skipped")
+
+    def update(self, pred: Tensor, target: Tensor, mask: Tensor) -> None:
+        """Add one batch: ``(B, C, H, W)`` predictions and targets, ``(B, 1, H, W)`` M."""
+        mse, area = per_image_mse(pred, target, region_weights(mask, self.region))
+        keep = area >= self.min_area
+        self._add("skipped", (~keep).sum())
+        self._append("psnr", psnr_from_mse(mse, self.data_range)[keep])
+
+    def compute(self) -> Tensor:
+        """The mean PSNR in dB (a float32 scalar; NaN when no image was scored)."""
+        mean = fsum_mean(self._list("psnr"))
+        return torch.tensor(float("nan") if mean is None else mean, device=self.device)
+
+    @property
+    def skipped_images(self) -> int:
+        """Images skipped so far (on this process) because their region was empty."""
+        return self._count("skipped")

@@ -16,19 +16,33 @@ background several times, and those pairs share one clean latent. They are group
 clean latent (identical rows) and each group lies wholly in the training or the held-out
 split; otherwise the probe could memorise the few clean latents and call everything else
 overlaid, reporting leakage where there is only repetition.
+
+The features are gathered by :class:`ProbeFeatures`, a ``torchmetrics.Metric`` with list
+states (``"cat"``), so they accumulate over batches and synchronise across DDP ranks; the
+held-out and training accuracies are counted by torchmetrics' ``BinaryStatScores``.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from statistics import NormalDist
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+from torchmetrics import Metric
+from torchmetrics.classification import BinaryStatScores
 
-__all__ = ["ProbeResult", "probe_features", "train_linear_probe", "wilson_interval"]
+from blindkit.evaluation.metrics import cat_state
+
+__all__ = [
+    "ProbeFeatures",
+    "ProbeResult",
+    "probe_features",
+    "train_linear_probe",
+    "wilson_interval",
+]
 
 Pooling = Literal["mean-max", "flatten"]
 
@@ -69,6 +83,60 @@ def probe_features(latent: Tensor, pooling: Pooling = "mean-max") -> Tensor:
     if pooling == "flatten":
         return z.flatten(1)
     raise ValueError(f"pooling must be 'mean-max' or 'flatten', got {pooling!r}")
+
+
+class ProbeFeatures(Metric):
+    """The probe's features of ``e_c`` and ``e_c'``, gathered over batches (and DDP ranks).
+
+    Row ``i`` of the clean features pairs with row ``i`` of the overlaid ones; :meth:`compute`
+    returns both as ``(N, F)`` tensors, :meth:`fit` trains and scores the probe on them.
+
+    Args:
+        pooling: the features of :func:`probe_features`.
+        kwargs: ``torchmetrics.Metric`` options.
+    """
+
+    is_differentiable = False
+    full_state_update = False
+    higher_is_better: bool | None = None
+    clean: list[Tensor]
+    overlay: list[Tensor]
+
+    def __init__(self, pooling: Pooling = "mean-max", **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.pooling: Pooling = pooling
+        self.add_state("clean", default=[], dist_reduce_fx="cat")
+        self.add_state("overlay", default=[], dist_reduce_fx="cat")
+
+    def update(self, latent_clean: Tensor, latent_overlay: Tensor) -> None:
+        """Add the ``(B, C, h, w)`` latents of one batch of pairs."""
+        self.clean.append(probe_features(latent_clean, self.pooling))
+        self.overlay.append(probe_features(latent_overlay, self.pooling))
+
+    def compute(self) -> tuple[Tensor, Tensor]:
+        """``(clean, overlay)`` features, ``(N, F)`` each (``N = 0`` before any update)."""
+        return _rows(self.clean), _rows(self.overlay)
+
+    def fit(self, **kwargs: Any) -> ProbeResult:
+        """:func:`train_linear_probe` on the gathered features (keyword arguments passed on)."""
+        clean, overlay = self.compute()
+        return train_linear_probe(clean.cpu(), overlay.cpu(), features=self.pooling, **kwargs)
+
+
+def _rows(state: list[Tensor] | Tensor) -> Tensor:
+    if isinstance(state, list) and state:
+        return torch.cat(state)
+    if isinstance(state, Tensor) and state.ndim == 2:
+        return state
+    return cat_state(state).reshape(0, 0)
+
+
+def _correct(logits: Tensor, target: Tensor) -> tuple[int, int]:
+    """Correct predictions (``logit > 0`` is "overlaid") and trials, by ``BinaryStatScores``."""
+    stats = BinaryStatScores(validate_args=False)
+    stats.update((logits > 0).long(), target.long())
+    tp, fp, tn, fn, _ = (int(v) for v in stats.compute())
+    return tp + tn, tp + fp + tn + fn
 
 
 @dataclass
@@ -189,9 +257,10 @@ def train_linear_probe(
     mean, std = x_tr.mean(0), x_tr.std(0).clamp_min(1e-6)
     x_tr, x_te = (x_tr - mean) / std, (x_te - mean) / std
     w, b = _fit(x_tr, y_tr, l2, max_iter)
-    correct = int(((x_te @ w + b > 0).double() == y_te).sum())
-    train_acc = float(((x_tr @ w + b > 0).double() == y_tr).double().mean())
-    lo, hi = wilson_interval(correct, len(y_te), confidence)
+    correct, n_test = _correct(x_te @ w + b, y_te)
+    train_correct, n_train = _correct(x_tr @ w + b, y_tr)
+    train_acc = train_correct / n_train
+    lo, hi = wilson_interval(correct, n_test, confidence)
     return ProbeResult(
         accuracy=correct / len(y_te),
         ci_low=lo,

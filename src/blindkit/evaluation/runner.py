@@ -33,9 +33,9 @@ from torch import Tensor
 from blindkit.checkpoint import load_vqvae
 from blindkit.evaluation.baselines import IdentityRestorer, OpenCVInpainter, Restorer
 from blindkit.evaluation.codebook import CodebookCounter
-from blindkit.evaluation.leakage import LeakageAccumulator
-from blindkit.evaluation.metrics import DATA_RANGE, PSNR_CAP_DB, RegionAccumulator, region_metrics
-from blindkit.evaluation.probe import Pooling, probe_features, train_linear_probe
+from blindkit.evaluation.leakage import LatentLeakage
+from blindkit.evaluation.metrics import DATA_RANGE, PSNR_CAP_DB, RegionMetrics
+from blindkit.evaluation.probe import Pooling, ProbeFeatures
 from blindkit.evaluation.report import save_class_grid, write_report
 from blindkit.evaluation.schema import METRICS_VERSION, validate
 from blindkit.evaluation.sources import (
@@ -66,11 +66,11 @@ def machine_description(device: str | torch.device = "cpu") -> str:
 
 @dataclass
 class _ClassState:
-    """What is accumulated over the batches of one class."""
+    """What is accumulated over the batches of one class (the figures in torchmetrics Metrics)."""
 
-    images: dict[str, RegionAccumulator]
-    leakage: dict[str, LeakageAccumulator]
-    features: dict[str, tuple[list[Tensor], list[Tensor]]]
+    images: dict[str, RegionMetrics]
+    leakage: dict[str, LatentLeakage]
+    features: dict[str, ProbeFeatures]
     grid: list[list[Tensor]] = field(default_factory=lambda: [[], [], [], []])
     n_images: int = 0
 
@@ -104,9 +104,9 @@ def _run_class(
 
     keys = [*nets, *(r.key for r in restorers)]
     state = _ClassState(
-        images={k: RegionAccumulator(min_area) for k in keys},
-        leakage={k: LeakageAccumulator(min_area) for k in nets},
-        features={k: ([], []) for k in nets},
+        images={k: RegionMetrics(min_area, DATA_RANGE).to(device) for k in keys},
+        leakage={k: LatentLeakage(min_area).to(device) for k in nets},
+        features={k: ProbeFeatures(pooling).to(device) for k in nets},
     )
     for x_c, x_o, m in tqdm(
         source.batches(),
@@ -128,12 +128,11 @@ def _run_class(
             outputs[key] = recon.float().clamp(0, 1)
             state.leakage[key].update(enc_c, enc_o, m)
             counters[key].update(enc_c, enc_o)
-            state.features[key][0].append(probe_features(enc_c.latent(), pooling).cpu())
-            state.features[key][1].append(probe_features(enc_o.latent(), pooling).cpu())
+            state.features[key].update(enc_c.latent(), enc_o.latent())
         for r in restorers:
             outputs[r.key] = r(x_o, m)
         for key, pred in outputs.items():
-            state.images[key].update(region_metrics(pred, x_c, m, DATA_RANGE))
+            state.images[key].update(pred, x_c, m)
         have = sum(t.shape[0] for t in state.grid[0])
         if have < grid_images:
             take = grid_images - have
@@ -146,10 +145,8 @@ def _run_class(
 
 
 def _probe(state: _ClassState, key: str, pooling: Pooling, seed: int) -> dict[str, Any]:
-    clean = torch.cat(state.features[key][0])
-    over = torch.cat(state.features[key][1])
     try:
-        res = train_linear_probe(clean, over, seed=seed, features=pooling)
+        res = state.features[key].fit(seed=seed)
     except ValueError as exc:
         return {
             "accuracy": None,
@@ -256,13 +253,13 @@ def evaluate(
             progress,
         )
         images = {
-            k: {r: mm.as_dict() for r, mm in acc.means().items()} for k, acc in st.images.items()
+            k: {r: mm.as_dict() for r, mm in acc.compute().items()} for k, acc in st.images.items()
         }
         classes[source.class_name] = {
             "n_images": st.n_images,
             "images": images,
             "leakage": {
-                k: {**acc.summary(), "probe": _probe(st, k, probe_pooling, probe_seed)}
+                k: {**acc.compute(), "probe": _probe(st, k, probe_pooling, probe_seed)}
                 for k, acc in st.leakage.items()
             },
             "summary": _summary(images),
