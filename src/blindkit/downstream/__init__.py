@@ -15,7 +15,7 @@ from blindkit.downstream.data import (
 )
 from blindkit.downstream.heads import PoseHead, ResNetBackbone
 from blindkit.downstream.losses import HomoscedasticPoseLoss
-from blindkit.downstream.metrics import PoseErrors, median, pose_errors
+from blindkit.downstream.metrics import PoseErrorMetric, PoseErrors, median, pose_errors
 from blindkit.downstream.plot import plot_trajectories
 from blindkit.downstream.pose_tasks import PoseBatch, PoseNetTask, PoseRegressionTask
 
@@ -26,6 +26,7 @@ __all__ = [
     "PoseBatch",
     "PoseDataError",
     "PoseDataModule",
+    "PoseErrorMetric",
     "PoseErrors",
     "PoseFrames",
     "PoseHead",

@@ -2,18 +2,26 @@
 
 The median of an even number of errors is the mean of the two middle ones (the usual
 definition, ``torch.quantile(x, 0.5)``), not ``torch.median``'s lower middle value.
+
+:class:`PoseErrorMetric` gathers the per-frame errors of :func:`pose_errors` over batches as
+a ``torchmetrics.Metric``: a median needs every value, so the errors are list states
+(``dist_reduce_fx="cat"``), gathered from every DDP rank before the median is taken.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
+from torchmetrics import Metric
 
 from blindkit.downstream.pose import quat_angle_deg
 
-__all__ = ["PoseErrors", "median", "pose_errors"]
+__all__ = ["PoseErrorMetric", "PoseErrors", "median", "pose_errors"]
+
+_FIELDS = ("translation", "translation_2d", "rotation")
 
 
 def median(x: Tensor) -> float:
@@ -79,3 +87,55 @@ def pose_errors(pred_t: Tensor, pred_q: Tensor, true_t: Tensor, true_q: Tensor) 
         translation_2d=diff[..., :2].norm(dim=-1),
         rotation=quat_angle_deg(pred_q.double(), true_q.double()),
     )
+
+
+class PoseErrorMetric(Metric):
+    """Per-frame pose errors gathered over batches (and DDP ranks); medians at the end.
+
+    :meth:`compute` returns the :class:`PoseErrors` of every frame seen, so
+    ``metric.compute().summary()`` is ``pose_errors(all predictions).summary()``.
+
+    Args:
+        kwargs: ``torchmetrics.Metric`` options (``process_group``, ...).
+
+    Example:
+        >>> import torch
+        >>> metric = PoseErrorMetric()
+        >>> q = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+        >>> for dx in (1.0, 2.0, 4.0):
+        ...     metric.update(torch.tensor([[dx, 0.0, 0.0]]), q, torch.zeros(1, 3), q)
+        >>> metric.compute().summary()["median_t"]
+        2.0
+    """
+
+    is_differentiable = False
+    full_state_update = False
+    higher_is_better = False
+    translation: list[Tensor]
+    translation_2d: list[Tensor]
+    rotation: list[Tensor]
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        for name in _FIELDS:
+            self.add_state(name, default=[], dist_reduce_fx="cat")
+        # the errors are float64; a rank without frames sends an empty tensor of this dtype
+        self.set_dtype(torch.float64)
+
+    def update(self, pred_t: Tensor, pred_q: Tensor, true_t: Tensor, true_q: Tensor) -> None:
+        """Add ``(B, 3)`` positions and ``(B, 4)`` quaternions and their truth."""
+        errors = pose_errors(pred_t, pred_q, true_t, true_q)
+        for name in _FIELDS:
+            getattr(self, name).append(getattr(errors, name))
+
+    def compute(self) -> PoseErrors:
+        """The :class:`PoseErrors` of every frame (empty tensors before any update)."""
+
+        def cat(state: list[Tensor] | Tensor) -> Tensor:
+            if isinstance(state, Tensor):
+                return state.flatten()
+            if not state:
+                return torch.zeros(0, dtype=torch.float64, device=self.device)
+            return torch.cat([s.flatten() for s in state])
+
+        return PoseErrors(*(cat(getattr(self, name)) for name in _FIELDS))

@@ -22,7 +22,7 @@ from blindkit.checkpoint import CheckpointError
 from blindkit.downstream.base import DownstreamTask, load_encoder, probe_channels
 from blindkit.downstream.heads import PoseHead, ResNetBackbone
 from blindkit.downstream.losses import HomoscedasticPoseLoss
-from blindkit.downstream.metrics import pose_errors
+from blindkit.downstream.metrics import PoseErrorMetric
 from blindkit.downstream.pose import quat_exp, quat_hemisphere, quat_log, quat_normalize
 from blindkit.registry import register
 
@@ -112,7 +112,8 @@ class PoseRegressionTask(DownstreamTask):
             self.set_translation_stats(
                 torch.tensor(translation_mean), torch.tensor(translation_std)
             )
-        self._val: list[tuple[Tensor, Tensor, Tensor, Tensor]] = []
+        # validation / test pose errors (torchmetrics: all ranks' frames before the medians)
+        self.pose_metric = PoseErrorMetric()
 
     # ----------------------------------------------------------------- normalisation
     def set_translation_stats(self, mean: Tensor, std: Tensor) -> None:
@@ -176,15 +177,14 @@ class PoseRegressionTask(DownstreamTask):
             self.log("train/s_q", self.loss.s_q.detach(), on_step=True, batch_size=b)
         else:
             t, q = self.pose_from_output(t_norm.detach(), logq.detach())
-            self._val.append((t, q, batch["translation"].float(), batch["quaternion"].float()))
+            self.pose_metric.update(t, q, batch["translation"].float(), batch["quaternion"].float())
         return total
 
     def _log_errors(self, stage: str) -> None:
-        if not self._val:
+        if self.pose_metric.update_count == 0:
             return
-        t, q, tt, tq = (torch.cat(x) for x in zip(*self._val, strict=True))
-        self._val.clear()
-        s = pose_errors(t, q, tt, tq).summary()
+        s = self.pose_metric.compute().summary()
+        self.pose_metric.reset()
         for key in ("median_t", "mean_t", "median_t2d", "median_rot"):
             self.log(f"{stage}/{key}", s[key], prog_bar=key == "median_t")
 

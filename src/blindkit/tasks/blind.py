@@ -9,8 +9,10 @@ import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from lightning.pytorch.utilities import rank_zero_warn
 from torch import Tensor
+from torchmetrics import MeanMetric
 
 from blindkit.batch import BlindBatch, validate_blind_batch
+from blindkit.evaluation.metrics import MaskedPSNR
 from blindkit.losses import (
     BlindLossTerms,
     clean_first_reconstruction_loss,
@@ -160,6 +162,11 @@ class BlindTask(VQTaskBase):
         self._omega_eff = omega
         self._grad_norms: tuple[float, float] | None = None
         self.monitor = CollapseMonitor()
+        # Validation figures as torchmetrics Metrics: accumulated over the epoch, synchronised
+        # across DDP ranks (their states are not saved in checkpoints).
+        self.val_psnr_inside = MaskedPSNR("inside")
+        self.val_psnr_outside = MaskedPSNR("outside")
+        self.val_shift_ratio = MeanMetric(nan_strategy="ignore")
 
     def _mask(self, m: Tensor) -> Tensor:
         return (m > 0.5).to(m.dtype) if self.mask_mode == "binary" else m
@@ -322,23 +329,20 @@ class BlindTask(VQTaskBase):
         """PSNR of D(e_c') against x_c inside and outside M, and the latent shift ratio.
 
         Collapse shows here first: a blind model's PSNR outside M should stay near a
-        non-blind model's, while inside M it should rise above it.
+        non-blind model's, while inside M it should rise above it. The PSNRs are
+        :class:`~blindkit.evaluation.metrics.MaskedPSNR` on the binarised mask: the mean over
+        the epoch's images of the per-image PSNR, images without the region skipped (NaN when
+        no image of the epoch had one); the shift ratio is the batch-size-weighted mean of the
+        batches' ratios (a batch of one image has none).
         """
         m = (batch["overlay_mask"] > 0.5).float()
-        x_c = batch["image"].float()
-        sq = (r_o.float().clamp(0, 1) - x_c).pow(2)
-        for name, w in (("inside", m), ("outside", 1.0 - m)):
-            area = w.sum((1, 2, 3)) * x_c.shape[1]
-            keep = area > 0
-            if not bool(keep.any()):
-                continue
-            mse = (sq * w).sum((1, 2, 3))[keep] / area[keep]
-            psnr = (10 * torch.log10(1.0 / mse.clamp_min(1e-10))).mean()
-            self.log(f"val/psnr_{name}", psnr, on_epoch=True, batch_size=b, sync_dist=True)
+        restored = r_o.float().clamp(0, 1)
+        for name, metric in (("inside", self.val_psnr_inside), ("outside", self.val_psnr_outside)):
+            metric.update(restored, batch["image"], m)
+            self.log(f"val/psnr_{name}", metric, on_epoch=True, batch_size=b)
         latent = enc.latent()
-        ratio = latent_shift_ratio(latent[:b], latent[b : 2 * b])
-        if bool(torch.isfinite(ratio)):
-            self.log("val/latent_shift_ratio", ratio, on_epoch=True, batch_size=b, sync_dist=True)
+        self.val_shift_ratio.update(latent_shift_ratio(latent[:b], latent[b : 2 * b]), b)
+        self.log("val/latent_shift_ratio", self.val_shift_ratio, on_epoch=True, batch_size=b)
 
     def test_step(self, batch: BlindBatch, batch_idx: int) -> None:
         terms, _, _ = self.compute_losses(batch, update=False)
