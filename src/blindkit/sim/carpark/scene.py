@@ -98,28 +98,62 @@ def day_lighting(seed: int, fog: float = 0.0) -> Lighting:
     )
 
 
-_RUN_RE = re.compile(r"^D(\d+)T(\d+)$")
+_RUN_RE = re.compile(r"^D(\d+)T(\d+)(?:c(\d+(?:\.\d*)?|\.\d+))?(?:r(\d+))?$")
 
 
 @dataclass(frozen=True)
 class RunSpec:
-    """A capture: day ``day``, trajectory ``trial`` (named ``D<day>T<trial>`` as in the paper)."""
+    """A capture: day ``day``, trajectory ``trial`` (named ``D<day>T<trial>`` as in the paper).
+
+    Two optional overrides isolate the parked cars as the only thing that changes:
+
+    * ``churn``: this run's fraction of changed cars instead of the data set's (``1`` redraws
+      every car of the day: the same light and structure, none of the other runs' cars);
+    * ``route``: drive the route (and sensor noise) of trial ``route`` of the same day, so
+      ``RunSpec(1, 3, churn=1.0, route=1)`` renders D1T1's very views with other cars.
+
+    Written ``D<day>T<trial>[c<churn>][r<route>]``, e.g. ``D1T3c1r1``. The run's folder is
+    :attr:`name` (``D1T3``); the overrides are recorded in ``carpark.json``.
+    """
 
     day: int
     trial: int
+    churn: float | None = None
+    route: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.churn is not None and not 0.0 <= self.churn <= 1.0:
+            raise SimError(f"run {self.text}: churn must be in [0, 1], got {self.churn}")
 
     @property
     def name(self) -> str:
-        """``D<day>T<trial>``."""
+        """``D<day>T<trial>``: the run's folder and label."""
         return f"D{self.day}T{self.trial}"
+
+    @property
+    def route_name(self) -> str:
+        """The run whose route and sensor noise this run uses (itself unless ``route``)."""
+        return f"D{self.day}T{self.trial if self.route is None else self.route}"
+
+    @property
+    def text(self) -> str:
+        """The full spelling, overrides included (``D1T3c1r1``); :meth:`parse` reads it back."""
+        churn = "" if self.churn is None else f"c{self.churn:g}"
+        route = "" if self.route is None else f"r{self.route}"
+        return f"{self.name}{churn}{route}"
 
     @classmethod
     def parse(cls, name: str) -> RunSpec:
-        """Read ``"D1T2"``; raises :class:`SimError` naming the bad value."""
+        """Read ``"D1T2"`` or ``"D1T3c1r1"``; raises :class:`SimError` naming the bad value."""
         m = _RUN_RE.match(name.strip())
         if m is None:
-            raise SimError(f"run name {name!r} is not of the form D<day>T<trial>, e.g. D1T2")
-        return cls(int(m.group(1)), int(m.group(2)))
+            raise SimError(
+                f"run name {name!r} is not of the form D<day>T<trial>[c<churn>][r<route>], "
+                "e.g. D1T2 or D1T3c1r1"
+            )
+        churn = float(m.group(3)) if m.group(3) is not None else None
+        route = int(m.group(4)) if m.group(4) is not None else None
+        return cls(int(m.group(1)), int(m.group(2)), churn, route)
 
 
 @dataclass
@@ -240,15 +274,21 @@ def run_scene(
         run: ``RunSpec`` or its name (``"D1T2"``).
         seed: base seed of the whole data set.
         occupancy: mean bay occupancy of a day.
-        churn: fraction of a day's cars that differ in each run.
+        churn: fraction of a day's cars that differ in each run (the run's own ``churn``
+            overrides it). A churn of 1 redraws every car at the day's occupancy: the run
+            shares no car with the other runs of its day, only their light and structure.
         floor_cues: colour-code the floors.
         fog: fog density per metre.
         cars: ``False`` gives the same scene without any car (x_c of a Siamese pair).
     """
     spec = RunSpec.parse(run) if isinstance(run, str) else run
+    churn = churn if spec.churn is None else spec.churn
     day_seed = derive_seed(seed, "day", spec.day)
-    parked = draw_parking(layout, derive_seed(day_seed, "cars"), occupancy)
-    parked = perturb_parking(layout, parked, derive_seed(day_seed, "trial", spec.trial), churn)
+    if churn >= 1.0:
+        parked = draw_parking(layout, derive_seed(day_seed, "redraw", spec.trial), occupancy)
+    else:
+        parked = draw_parking(layout, derive_seed(day_seed, "cars"), occupancy)
+        parked = perturb_parking(layout, parked, derive_seed(day_seed, "trial", spec.trial), churn)
     light = day_lighting(derive_seed(day_seed, "light"), fog)
     return build_scene(
         layout,

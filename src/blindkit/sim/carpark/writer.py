@@ -117,7 +117,7 @@ def _update_manifest(out: Path, data: CarparkData, key: str, entry: dict[str, An
 def write_run(
     out: str | Path,
     data: CarparkData,
-    run: str,
+    run: str | RunSpec,
     cameras: Sequence[str] = ("left", "right", "centre"),
     only_floors: Sequence[int] | None = None,
     progress: bool = True,
@@ -127,7 +127,8 @@ def write_run(
     Args:
         out: the data folder.
         data: how to render.
-        run: ``D<day>T<trial>``.
+        run: ``D<day>T<trial>`` or a :class:`RunSpec` (its per-run ``churn`` and ``route``,
+            e.g. ``D1T3c1r1``, written to ``out/D1T3``).
         cameras: rig cameras to render.
         only_floors: keep only the frames on these storeys (``None``: all).
         progress: show a progress bar.
@@ -135,12 +136,14 @@ def write_run(
     Returns:
         The run's entry of ``carpark.json``.
     """
-    spec = RunSpec.parse(run)
+    spec = RunSpec.parse(run) if isinstance(run, str) else run
     lay = data.layout
     cams_def = [find_camera(c) for c in cameras]
     scene = run_scene(lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog)
     traj = drive(
-        lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name)
+        lay,
+        TrajectoryConfig(spacing=data.spacing),
+        derive_seed(data.seed, "drive", spec.route_name),
     )
     frames = torch.arange(len(traj))
     if only_floors is not None:
@@ -172,6 +175,10 @@ def _render_run(
         "cars": scene.num_cars,
         "cameras": {},
     }
+    if spec.churn is not None:
+        entry["churn"] = spec.churn
+    if spec.route is not None:
+        entry["route"] = spec.route_name
     for cam in cams_def:
         folder = root / cam.name
         (folder / "images").mkdir(parents=True, exist_ok=True)
@@ -186,7 +193,8 @@ def _render_run(
         )
         for s in range(0, len(views), data.batch):
             part = views.subset(slice(s, s + data.batch))
-            res = renderer.render(part, seed=_noise_seed(data.seed, spec.name, cam.name, s))
+            noise = _noise_seed(data.seed, spec.route_name, cam.name, s)
+            res = renderer.render(part, seed=noise)
             for i in range(len(part)):
                 fid = int(frames[s + i])
                 name = f"images/{fid:06d}.png"
@@ -299,7 +307,9 @@ def write_preview(
             lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog
         )
         traj = drive(
-            lay, TrajectoryConfig(spacing=data.spacing), derive_seed(data.seed, "drive", spec.name)
+            lay,
+            TrajectoryConfig(spacing=data.spacing),
+            derive_seed(data.seed, "drive", spec.route_name),
         )
         pick = torch.linspace(len(traj) * 0.03, len(traj) * 0.9, per_run).long()
         views = camera_batch(cam, traj.rotation, traj.position, traj.level, data.size).subset(pick)
@@ -333,7 +343,7 @@ def _parser() -> argparse.ArgumentParser:
         "--size", type=int_in_range(8, 4096), default=128, help="image side in pixels (128)"
     )
     p.add_argument("--floors", type=int_in_range(1, 100), default=6, help="storeys (default 6)")
-    p.add_argument("--runs", default="D1T1,D1T2,D2T1", help="comma-separated D<day>T<trial> runs")
+    p.add_argument("--runs", default="D1T1,D1T2,D2T1", help="runs, e.g. D1T1,D1T3c1r1")
     p.add_argument("--cameras", default="left,right,centre", help="rig cameras to render")
     p.add_argument("--spacing", type=float_above(0), default=0.5, help="metres between frames")
     p.add_argument("--only-floors", type=_ints, default=None, help="keep frames on these floors")
@@ -382,7 +392,7 @@ def _check_out(args: argparse.Namespace, runs: Sequence[str]) -> None:
             break
     if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
         raise SimError(f"--out {out}: the folder is not writable")
-    targets = [out / r for r in runs] + ([out / "pretrain"] if args.pretrain else [])
+    targets = [out / RunSpec.parse(r).name for r in runs] + [out / "pretrain"] * bool(args.pretrain)
     if args.preview:
         targets.append(args.preview_out or out / "preview.png")
     existing = [t for t in targets if t.exists()]
