@@ -2,8 +2,9 @@
 
 The whole chain, from nothing:
 
-1. *Data* (``blindkit.sim.carpark``): three runs D1T1, D1T2, D2T1 and a pretraining split of
-   its own days. Cross-floor data (Table I) has structurally identical floors (no floor
+1. *Data* (``blindkit.sim.carpark``): four runs D1T1, D1T2, D1T3, D2T1 and a pretraining
+   split of its own days. D1T3 is D1T1's views with every parked car redrawn (day 1's light
+   and structure), so D1T1 against D1T3 isolates the cars and D2T1 changes cars and light. Cross-floor data (Table I) has structurally identical floors (no floor
    cues) and the centre camera; cross-run data (Tables II, III) has all floors and the
    three cameras, with colour-coded floors (otherwise the six identical storeys could not
    be told apart from the structure, and 6-DoF z would be a guess).
@@ -17,7 +18,11 @@ The whole chain, from nothing:
    from its checkpoint.
 4. *Tables*: Table I (train floor 2 of D1T1, 2-D median error on floor 1 of each run and on
    the training sequence); Tables II/III (train all floors of D1T2 per camera, 6-DoF median
-   error on D1T1 and D2T1). ``results.md``, ``results.json`` and per-floor trajectory plots.
+   error on D1T1, D1T3 and D2T1); the car sensitivity (median change of the predicted pose
+   between D1T1 and D1T3). ``results.md``, ``results.json`` and per-floor trajectory plots.
+
+With ``Preset.seeds`` (``--seeds N``) the encoders and pose models are trained with N seeds on
+the same data and every cell is a mean +- standard deviation.
 """
 
 from __future__ import annotations
@@ -43,12 +48,13 @@ from blindkit.downstream import (
     pose_errors,
 )
 from blindkit.downstream.data import encode_dataset
+from blindkit.experiments.carpark_presets import PRESETS, Preset
 from blindkit.experiments.carpark_report import write_report
 from blindkit.experiments.carpark_stages import (
     CAMERAS,
     RUNS,
     InMemoryPairs,
-    Preset,
+    car_sensitivity,
     fit_head,
     fit_posenet,
     log_stage,
@@ -56,164 +62,120 @@ from blindkit.experiments.carpark_stages import (
     predict,
     train_encoder,
 )
+from blindkit.experiments.carpark_stats import aggregate
 from blindkit.sim.carpark.layout import CarparkLayout
 
 __all__ = ["PRESETS", "Preset", "main", "run_experiment"]
 
 MODELS = ("posenet", "nonblind", "blind")
+#: Tables II/III and the distractor run: the test run of each cross-run table.
+CROSSRUN = (("table2", "D1T1"), ("table_d1t3", "D1T3"), ("table3", "D2T1"))
 
-
-PRESETS: dict[str, Preset] = {
-    # A 2-core CPU in under 30 minutes: 64 px, a frame every metre, short trainings.
-    "small": Preset(
-        "small",
-        64,
-        0.5,
-        1.0,
-        2400,
-        4,
-        64,
-        32,
-        32,
-        256,
-        900,
-        16,
-        64,
-        256,
-        100,
-        40,
-        (16, 32, 64, 128),
-        256,
-        100,
-        25,
-        32,
-        3e-4,
-        "bf16-mixed",
-        "cpu",
-        1,
-    ),
-    # The full protocol for a GPU: 128 px, 2500-4000 frames per camera and run, the paper's
-    # 100 (Table I) and 500 (Tables II/III) epochs at lr 1e-4.
-    "paper": Preset(
-        "paper",
-        128,
-        0.1,
-        0.25,
-        40000,
-        12,
-        128,
-        32,
-        64,
-        512,
-        30000,
-        64,
-        128,
-        1024,
-        100,
-        500,
-        (64, 128, 256, 512),
-        2048,
-        100,
-        500,
-        64,
-        1e-4,
-        "bf16-mixed",
-        "auto",
-        None,
-    ),
-    # A seconds-long run of every stage, for the tests.
-    "smoke": Preset(
-        "smoke",
-        32,
-        4.0,
-        6.0,
-        48,
-        2,
-        16,
-        8,
-        8,
-        32,
-        4,
-        8,
-        16,
-        32,
-        2,
-        2,
-        (8, 8, 16, 16),
-        32,
-        1,
-        1,
-        16,
-        1e-3,
-        "32-true",
-        "cpu",
-        1,
-        floors=3,
-    ),
-}
+Key = tuple[str, str, str]
 
 
 # --------------------------------------------------------------------------- the chain
 def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> dict[str, Any]:
     """Run every stage of the experiment and write the report; returns ``results.json``.
 
+    The data is rendered once (from ``seed``); the encoders and pose models are trained
+    ``p.seeds`` times, with the seeds ``seed, seed + 1, ...``, and every cell is reported as
+    the mean and standard deviation over them (:mod:`blindkit.experiments.carpark_stats`).
+
     Args:
         out: output folder.
-        p: the preset.
-        seed: seed of the data and of every training.
+        p: the preset (``p.seeds``: how many training seeds).
+        seed: seed of the data and of the first training.
         reuse: keep the data and encoder checkpoints already in ``out`` (for iterating on
-            the pose stage); the report says which stages were reused.
+            the pose stage; runs missing from ``out`` are rendered); the report says which
+            stages were reused.
     """
     t0 = time.perf_counter()
     if p.threads:
         torch.set_num_threads(p.threads)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
-    roots = {
-        "floor": out / "data" / "crossfloor",
-        "run": out / "data" / "crossrun",
-        "pretrain": out / "data",
-    }
     reused: list[str] = []
     if reuse and (out / "data" / "pretrain" / "manifest.json").is_file():
         reused.append("data")
+        rendered = make_data(out, p, seed, missing_only=True)
+        if rendered:
+            log_stage(f"rendered what --reuse found missing: {', '.join(rendered)}", t0)
     else:
         log_stage("rendering data", t0)
         make_data(out, p, seed)
     timings["data"] = time.perf_counter() - t0
-    pairs = InMemoryPairs(roots["pretrain"] / "pretrain")
-    ckpts = {}
-    for name, blind in (("blind", True), ("nonblind", False)):
-        path = out / "encoders" / f"{name}.ckpt"
-        if reuse and path.is_file():
-            reused.append(f"encoder_{name}")
-            ckpts[name] = path
-            continue
-        log_stage(f"training the {name} VQ-VAE-2 ({p.vq_steps} steps)", t0)
-        s = time.perf_counter()
-        ckpts[name] = train_encoder(blind, pairs, p, seed, path)
-        timings[f"encoder_{name}"] = time.perf_counter() - s
-    # Frames of every sequence, and their latents under each frozen encoder.
-    frames: dict[tuple[str, str, str], PoseFrames] = {}
+    pairs = InMemoryPairs(out / "data" / "pretrain")
+    frames: dict[Key, PoseFrames] = {}
     for run in RUNS:
-        frames[("floor", run, "centre")] = PoseFrames(roots["floor"], f"{run}/centre")
+        frames[("floor", run, "centre")] = PoseFrames(out / "data" / "crossfloor", f"{run}/centre")
         for cam in CAMERAS:
-            frames[("run", run, cam)] = PoseFrames(roots["run"], f"{run}/{cam}")
-    latents: dict[str, dict[tuple[str, str, str], LatentFrames]] = {}
+            frames[("run", run, cam)] = PoseFrames(out / "data" / "crossrun", f"{run}/{cam}")
+    seeds = [seed + k for k in range(p.seeds)]
+    per_seed: list[dict[str, Any]] = []
+    plots: dict[str, Any] = {}
+    for k, s in enumerate(seeds):
+        folder = out / "encoders" if k == 0 else out / "encoders" / f"seed{s}"
+        ckpts: dict[str, Path] = {}
+        for name, blind in (("blind", True), ("nonblind", False)):
+            path = folder / f"{name}.ckpt"
+            if reuse and path.is_file():
+                reused.append(f"encoder_{name}" + ("" if k == 0 else f"_seed{s}"))
+                ckpts[name] = path
+                continue
+            log_stage(f"seed {s}: training the {name} VQ-VAE-2 ({p.vq_steps} steps)", t0)
+            start = time.perf_counter()
+            ckpts[name] = train_encoder(blind, pairs, p, s, path)
+            timings[f"encoder_{name}"] = (
+                timings.get(f"encoder_{name}", 0.0) + time.perf_counter() - start
+            )
+        results, seed_plots = _pose_models(p, frames, ckpts, s, timings, t0)
+        per_seed.append(results)
+        plots = plots or seed_plots  # the trajectory plots show the first seed
+    mean, sd = aggregate(per_seed)
+    timings["total"] = time.perf_counter() - t0
+    meta = {
+        "preset": asdict(p),
+        "seed": seed,
+        "seeds": seeds,
+        "timings_s": {k: round(v, 1) for k, v in timings.items()},
+        "reused": reused,
+        "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}, {torch.get_num_threads()} thread(s)",
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+        "frames": {f"{k[0]}/{k[1]}/{k[2]}": len(v) for k, v in frames.items()},
+    }
+    spread = sd if len(seeds) > 1 else None
+    doc = write_report(out, mean, plots, meta, spread=spread, per_seed=per_seed)
+    log_stage(f"done: {out / 'results.md'}", t0)
+    return doc
+
+
+def _pose_models(
+    p: Preset,
+    frames: dict[Key, PoseFrames],
+    ckpts: dict[str, Path],
+    seed: int,
+    timings: dict[str, float],
+    t0: float,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Tables I-III, the distractor run and the car sensitivity of one training seed."""
+    latents: dict[str, dict[Key, LatentFrames]] = {}
     for name, ckpt in ckpts.items():
         enc = PoseRegressionTask(str(ckpt), PoseHead(2 * p.vq_embed_dim)).encoder
         latents[name] = {k: encode_dataset(v, enc) for k, v in frames.items()}
-    log_stage("latents cached; training the pose models", t0)
+    log_stage(f"seed {seed}: latents cached; training the pose models", t0)
     results: dict[str, Any] = {
         "table1": {},
         "table2": {},
+        "table_d1t3": {},
         "table3": {},
+        "sensitivity": {},
         "rotation": {},
         "crossrun_detail": {},
     }
     plots: dict[str, Any] = {}
 
-    def data_for(model: str, key: tuple[str, str, str]) -> Dataset[Any]:
+    def data_for(model: str, key: Key) -> Dataset[Any]:
         return frames[key] if model == "posenet" else latents[model][key]
 
     def floors_subset(ds: Dataset[Any], floor: int) -> Dataset[Any]:
@@ -246,7 +208,7 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
             ] = pt
         results["table1"][model] = row
         log_stage(f"table I {model}: {json.dumps({k: round(v, 2) for k, v in row.items()})}", t0)
-    # Tables II and III: cross-run, per camera.
+    # Tables II and III and the distractor run D1T3: cross-run, per camera.
     for model in MODELS:
         for cam in CAMERAS:
             task = train(
@@ -255,7 +217,7 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
                 p.head_epochs_run,
                 p.posenet_epochs_run,
             )
-            for table, run in (("table2", "D1T1"), ("table3", "D2T1")):
+            for table, run in CROSSRUN:
                 pt, pq, tt, tq, fl = predict(task, data_for(model, ("run", run, cam)))
                 summ = pose_errors(pt, pq, tt, tq).summary()
                 results[table].setdefault(model, {})[cam] = summ["median_t"]
@@ -273,23 +235,17 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
                             f"crossrun_{run}_centre_floor{k}", {"truth": tt[sel], "pred": {}}
                         )
                         entry["pred"][model] = pt[sel]
+            # Only the cars change between D1T1 and D1T3 (same views, light and noise).
+            results["sensitivity"].setdefault(model, {})[cam] = car_sensitivity(
+                task, data_for(model, ("run", "D1T1", cam)), data_for(model, ("run", "D1T3", cam))
+            )
             log_stage(
-                f"tables II/III {model} {cam}: D1T1 {results['table2'][model][cam]:.2f} m, D2T1 {results['table3'][model][cam]:.2f} m",
+                f"seed {seed} tables II/III {model} {cam}: "
+                + ", ".join(f"{r} {results[t][model][cam]:.2f} m" for t, r in CROSSRUN)
+                + f"; car sensitivity {results['sensitivity'][model][cam]['median_t']:.2f} m",
                 t0,
             )
-    timings["total"] = time.perf_counter() - t0
-    meta = {
-        "preset": asdict(p),
-        "seed": seed,
-        "timings_s": {k: round(v, 1) for k, v in timings.items()},
-        "reused": reused,
-        "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}, {torch.get_num_threads()} thread(s)",
-        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "frames": {f"{k[0]}/{k[1]}/{k[2]}": len(v) for k, v in frames.items()},
-    }
-    doc = write_report(out, results, plots, meta)
-    log_stage(f"done: {out / 'results.md'}", t0)
-    return doc
+    return results, plots
 
 
 def _materialise(ds: Dataset[Any]) -> Dataset[Any]:
@@ -314,14 +270,17 @@ def main(argv: Sequence[str]) -> int:
     )
     ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="protocol size")
     ap.add_argument("--out", type=Path, default=Path("runs/carpark"), help="output folder")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the data and of every training")
+    ap.add_argument(
+        "--seed", type=int, default=0, help="seed of the data and of the first training"
+    )
     ap.add_argument("--reuse", action="store_true", help="keep data and encoders already in --out")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
+    ap.add_argument("--seeds", type=int, default=1, help="training seeds (mean +- sd per cell)")
     args = ap.parse_args(list(argv))
-    preset = PRESETS[args.preset]
-    if args.threads is not None:
-        preset = replace(preset, threads=args.threads)
     try:
+        preset = replace(PRESETS[args.preset], seeds=args.seeds)
+        if args.threads is not None:
+            preset = replace(preset, threads=args.threads)
         doc = run_experiment(args.out, preset, args.seed, args.reuse)
     except (ValueError, OSError) as exc:
         print(f"blindkit experiment carpark: error: {exc}", file=sys.stderr)

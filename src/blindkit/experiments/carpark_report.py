@@ -7,12 +7,14 @@ ours for comparison; they are quoted from the paper, not measured here.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from blindkit.downstream.plot import plot_trajectories
+from blindkit.experiments.carpark_stats import ahead
 
-__all__ = ["PAPER", "target_check", "write_report"]
+__all__ = ["PAPER", "ahead_rows", "target_check", "write_report"]
 
 ROW_NAMES = {
     "posenet": "PoseNet",
@@ -37,40 +39,101 @@ PAPER: dict[str, dict[str, dict[str, float]]] = {
     },
 }
 COLUMNS = {
-    "table1": ["training", "D1T1", "D1T2", "D2T1"],
+    "table1": ["training", "D1T1", "D1T2", "D1T3", "D2T1"],
     "table2": ["left", "right", "centre"],
+    "table_d1t3": ["left", "right", "centre"],
     "table3": ["left", "right", "centre"],
 }
 UNSEEN = {
-    "table1": ["D1T1", "D1T2", "D2T1"],
+    "table1": ["D1T1", "D1T2", "D1T3", "D2T1"],
     "table2": COLUMNS["table2"],
+    "table_d1t3": COLUMNS["table_d1t3"],
     "table3": COLUMNS["table3"],
 }
 TITLES = {
     "table1": "Table I: cross-floor (train floor 2 of D1T1, centre camera); 2-D median error (m) on floor 1",
     "table2": "Table II: cross-run (train all floors of D1T2 per camera); 6-DoF median error (m) on D1T1",
+    "table_d1t3": "Table II-b (not in the paper): the same models; 6-DoF median error (m) on D1T3 "
+    "(D1T1's views, day 1's light, every car redrawn)",
     "table3": "Table III: the same models; 6-DoF median error (m) on D2T1",
 }
+AHEAD_RULE = (
+    "Bold: the row ahead in its column, the lowest mean whose gap to the next row exceeds the "
+    "sum of the two rows' standard deviations over the seeds; with one seed there is no "
+    "spread and no row is bold."
+)
 
 
-def target_check(results: dict[str, Any], margin: float = 0.15) -> dict[str, dict[str, Any]]:
-    """Per table and unseen column: is car-blind lowest, and by how much below the best baseline."""
+def _cell(
+    results: dict[str, Any], spread: dict[str, Any] | None, path: Sequence[str]
+) -> tuple[float, float | None]:
+    v: Any = results
+    sd: Any = spread
+    for k in path:
+        v = v[k]
+        sd = None if sd is None else sd[k]
+    return float(v), (None if sd is None else float(sd))
+
+
+def ahead_rows(
+    results: dict[str, Any], spread: dict[str, Any] | None
+) -> dict[str, dict[str, str | None]]:
+    """Per table and column, the row ahead (:func:`~blindkit.experiments.carpark_stats.ahead`)."""
+    out: dict[str, dict[str, str | None]] = {}
+    for table, cols in COLUMNS.items():
+        rows = [m for m in ROW_NAMES if m in results[table]]
+        for col in cols:
+            cells = {m: _cell(results, spread, (table, m, col)) for m in rows}
+            out.setdefault(table, {})[col] = ahead(
+                {m: c[0] for m, c in cells.items()}, {m: c[1] for m, c in cells.items()}
+            )
+    sens = results.get("sensitivity", {})
+    rows = [m for m in ROW_NAMES if m in sens]
+    for col in COLUMNS["table2"]:
+        cells = {m: _cell(results, spread, ("sensitivity", m, col, "median_t")) for m in rows}
+        out.setdefault("sensitivity", {})[col] = ahead(
+            {m: c[0] for m, c in cells.items()}, {m: c[1] for m, c in cells.items()}
+        )
+    return out
+
+
+def target_check(
+    results: dict[str, Any], margin: float = 0.15, spread: dict[str, Any] | None = None
+) -> dict[str, dict[str, Any]]:
+    """Per table and unseen column: is car-blind lowest, by how much, and beyond the spread.
+
+    ``beyond_spread``: the best baseline's mean exceeds car-blind's by more than the sum of
+    their standard deviations over the seeds (``False`` with one seed).
+    """
     out: dict[str, dict[str, Any]] = {}
     for table, cols in UNSEEN.items():
         rows = results[table]
         for col in cols:
-            blind = rows["blind"][col]
-            base = min(rows[m][col] for m in ("posenet", "nonblind") if m in rows)
+            blind, sd_blind = _cell(results, spread, (table, "blind", col))
+            bases = [m for m in ("posenet", "nonblind") if m in rows]
+            best = min(bases, key=lambda m: rows[m][col])
+            base, sd_base = _cell(results, spread, (table, best, col))
             reduction = 1.0 - blind / base if base > 0 else 0.0
+            beyond = (
+                sd_blind is not None and sd_base is not None and base - blind > sd_blind + sd_base
+            )
             out.setdefault(table, {})[col] = {
                 "lowest": blind < base,
                 "reduction": round(reduction, 4),
                 "met": blind < base and reduction >= margin,
+                "beyond_spread": beyond,
             }
     return out
 
 
-def _table(table: str, results: dict[str, Any]) -> list[str]:
+def _fmt(v: float, sd: float | None, bold: bool) -> str:
+    text = f"**{v:.2f}**" if bold else f"{v:.2f}"
+    return text if sd is None else f"{text} ± {sd:.2f}"
+
+
+def _table(
+    table: str, results: dict[str, Any], spread: dict[str, Any] | None, lead: dict[str, Any]
+) -> list[str]:
     cols = COLUMNS[table]
     lines = [
         f"**{TITLES[table]}** — ours (paper)",
@@ -83,18 +146,77 @@ def _table(table: str, results: dict[str, Any]) -> list[str]:
             continue
         cells = []
         for c in cols:
-            ours = results[table][model][c]
-            paper = PAPER[table].get(model, {}).get(c)
-            cells.append(f"{ours:.2f} ({paper:.2f})" if paper is not None else f"{ours:.2f} (—)")
+            ours = _fmt(*_cell(results, spread, (table, model, c)), lead[table][c] == model)
+            paper = PAPER.get(table, {}).get(model, {}).get(c)
+            cells.append(f"{ours} ({paper:.2f})" if paper is not None else f"{ours} (—)")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
 
+def _sensitivity(
+    results: dict[str, Any], spread: dict[str, Any] | None, lead: dict[str, Any]
+) -> list[str]:
+    sens = results.get("sensitivity", {})
+    cols = COLUMNS["table2"]
+    lines = [
+        "**Car sensitivity** (not in the paper): median change of the predicted pose between "
+        "D1T1 and D1T3 (the same views, only the cars differ), metres (6-DoF) / degrees; "
+        "the Tables II/III models",
+        "",
+        "| | " + " | ".join(cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
+    for model, label in ROW_NAMES.items():
+        if model not in sens:
+            continue
+        cells = []
+        for c in cols:
+            t = _fmt(
+                *_cell(results, spread, ("sensitivity", model, c, "median_t")),
+                lead["sensitivity"][c] == model,
+            )
+            r = _fmt(*_cell(results, spread, ("sensitivity", model, c, "median_rot")), False)
+            cells.append(f"{t} m / {r}°")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    ratio = _sensitivity_ratio(results)
+    if ratio:
+        text = ", ".join(f"{c} {v:.2f}" for c, v in ratio.items())
+        lines += ["", f"Car-blind / non-blind car sensitivity (translation, means): {text}."]
+    return [*lines, ""]
+
+
+def _sensitivity_ratio(results: dict[str, Any]) -> dict[str, float]:
+    """Car-blind over non-blind car sensitivity (translation), per camera (means)."""
+    sens = results.get("sensitivity", {})
+    if "blind" not in sens or "nonblind" not in sens:
+        return {}
+    return {
+        c: sens["blind"][c]["median_t"] / max(sens["nonblind"][c]["median_t"], 1e-12)
+        for c in COLUMNS["table2"]
+    }
+
+
 def write_report(
-    out: Path, results: dict[str, Any], plots: dict[str, Any], meta: dict[str, Any]
+    out: Path,
+    results: dict[str, Any],
+    plots: dict[str, Any],
+    meta: dict[str, Any],
+    spread: dict[str, Any] | None = None,
+    per_seed: Sequence[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Write ``results.json``, ``results.md`` and ``plots/*.png``; return the JSON document."""
-    check = target_check(results)
+    """Write ``results.json``, ``results.md`` and ``plots/*.png``; return the JSON document.
+
+    Args:
+        out: the experiment's folder.
+        results: the figures (with several seeds: their means).
+        plots: trajectories to draw (truth and predictions per model).
+        meta: preset, seeds, timings, machine, date, frame counts.
+        spread: standard deviations over the seeds, the shape of ``results`` (``None``: one
+            seed).
+        per_seed: each seed's figures.
+    """
+    check = target_check(results, spread=spread)
+    lead = ahead_rows(results, spread)
     files = []
     for name, entry in sorted(plots.items()):
         preds = [
@@ -106,9 +228,20 @@ def write_report(
             out / "plots" / f"{name}.png", entry["truth"], preds, title=name.replace("_", " ")
         )
         files.append(str(path.relative_to(out)))
-    doc = {"results": results, "target": check, "paper": PAPER, "plots": files, **meta}
+    doc = {
+        "results": results,
+        "spread": spread,
+        "ahead": lead,
+        "target": check,
+        "sensitivity_ratio": _sensitivity_ratio(results),
+        "paper": PAPER,
+        "plots": files,
+        **meta,
+        "per_seed": list(per_seed) if per_seed is not None else [results],
+    }
     (out / "results.json").write_text(json.dumps(doc, indent=1))
     met = all(v["met"] for t in check.values() for v in t.values())
+    seeds = meta.get("seeds", [meta.get("seed", 0)])
     lines = [
         f"# Car-park localisation, preset `{meta['preset']['name']}`",
         "",
@@ -123,9 +256,14 @@ def write_report(
         "are not comparable with the paper's; the ordering of the rows is what is reproduced.",
         "PoseNet trains from scratch here (no ImageNet weights can be downloaded).",
         "",
+        f"Training seeds: {', '.join(map(str, seeds))} (the data is the same for all)"
+        + ("; cells are mean ± sample standard deviation." if len(seeds) > 1 else "."),
+        AHEAD_RULE,
+        "",
     ]
-    for table in ("table1", "table2", "table3"):
-        lines += _table(table, results)
+    for table in ("table1", "table2", "table_d1t3", "table3"):
+        lines += _table(table, results, spread, lead)
+    lines += _sensitivity(results, spread, lead)
     lines += ["Median rotation error (degrees) of the cross-run models:", ""]
     for model, label in ROW_NAMES.items():
         if model in results["rotation"]:
@@ -146,12 +284,14 @@ def write_report(
             lines.append(f"- {label}: {vals}")
     lines += [
         "",
-        "Target (car-blind lowest on every unseen column, >= 15 % below both baselines):",
+        "Target (car-blind lowest on every unseen column, >= 15 % below both baselines;"
+        " 'beyond spread': by more than the two rows' standard deviations):",
         "",
     ]
     for table, cols in check.items():
         cells = ", ".join(
-            f"{c}: {'met' if v['met'] else ('lowest' if v['lowest'] else 'not lowest')} ({100 * v['reduction']:+.0f} %)"
+            f"{c}: {'met' if v['met'] else ('lowest' if v['lowest'] else 'not lowest')} ({100 * v['reduction']:+.0f} %"
+            + (", beyond spread)" if v["beyond_spread"] else ")")
             for c, v in cols.items()
         )
         lines.append(f"- {table}: {cells}")

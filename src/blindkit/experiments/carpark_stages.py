@@ -6,7 +6,7 @@ Each stage is a function of a :class:`Preset` (the sizes of a protocol) and a se
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -24,15 +24,20 @@ from blindkit.downstream import (
     PoseRegressionTask,
     ResNetBackbone,
 )
+from blindkit.downstream.metrics import pose_errors
+from blindkit.experiments.carpark_presets import Preset
 from blindkit.models.vqvae2 import VQVAE2
+from blindkit.sim.carpark.scene import RunSpec
 from blindkit.sim.carpark.writer import CarparkData, write_pretrain, write_preview, write_run
 from blindkit.tasks import BlindTask, VQVAETask
 
 __all__ = [
     "CAMERAS",
     "RUNS",
+    "RUN_SPECS",
     "InMemoryPairs",
     "Preset",
+    "car_sensitivity",
     "fit_head",
     "fit_posenet",
     "log_stage",
@@ -41,40 +46,17 @@ __all__ = [
     "train_encoder",
 ]
 
-RUNS = ("D1T1", "D1T2", "D2T1")
+#: The runs of the experiment. D1T3 isolates the distractor: D1T1's very views (its route and
+#: sensor noise) and day 1's light and structure, with every parked car redrawn (``D1T3c1r1``),
+#: beside D1T1 (a few cars changed) and D2T1 (other cars and other light).
+RUN_SPECS: dict[str, RunSpec] = {
+    "D1T1": RunSpec(1, 1),
+    "D1T2": RunSpec(1, 2),
+    "D1T3": RunSpec(1, 3, churn=1.0, route=1),
+    "D2T1": RunSpec(2, 1),
+}
+RUNS = tuple(RUN_SPECS)
 CAMERAS = ("left", "right", "centre")
-
-
-@dataclass(frozen=True)
-class Preset:
-    """Sizes of one protocol (see :data:`PRESETS`)."""
-
-    name: str
-    size: int
-    floor_spacing: float
-    run_spacing: float
-    pretrain_pairs: int
-    pretrain_days: int
-    vq_channels: int
-    vq_res_channels: int
-    vq_embed_dim: int
-    vq_codes: int
-    vq_steps: int
-    vq_batch: int
-    head_channels: int
-    head_hidden: int
-    head_epochs_floor: int
-    head_epochs_run: int
-    posenet_widths: tuple[int, int, int, int]
-    posenet_hidden: int
-    posenet_epochs_floor: int
-    posenet_epochs_run: int
-    pose_batch: int
-    pose_lr: float
-    precision: str
-    accelerator: str
-    threads: int | None
-    floors: int = 6
 
 
 def log_stage(msg: str, t0: float) -> None:
@@ -97,8 +79,18 @@ def _trainer(p: Preset, **kw: Any) -> pl.Trainer:
 
 
 # --------------------------------------------------------------------------- data
-def make_data(out: Path, p: Preset, seed: int) -> dict[str, Path]:
-    """Render the cross-floor and cross-run runs and the pretraining split."""
+def make_data(out: Path, p: Preset, seed: int, missing_only: bool = False) -> list[str]:
+    """Render the cross-floor and cross-run runs and the pretraining split.
+
+    Args:
+        out: the experiment's folder (data under ``out/data``).
+        p: the preset.
+        seed: the data's seed.
+        missing_only: render only the runs (and pretraining split) not yet in ``out``.
+
+    Returns:
+        What was rendered (``crossfloor/D1T3``, ``pretrain``, ...).
+    """
     base = CarparkData(size=p.size, floors=p.floors, seed=seed)
     floor_data = replace(base, spacing=p.floor_spacing)
     run_data = replace(base, spacing=p.run_spacing, floor_cues=True)
@@ -107,12 +99,22 @@ def make_data(out: Path, p: Preset, seed: int) -> dict[str, Path]:
         "run": out / "data" / "crossrun",
         "pretrain": out / "data",
     }
-    for run in RUNS:
-        write_run(roots["floor"], floor_data, run, ["centre"], only_floors=[1, 2])
-        write_run(roots["run"], run_data, run, CAMERAS)
-    write_pretrain(roots["pretrain"], base, p.pretrain_pairs, p.pretrain_days)
-    write_preview(out / "preview.png", floor_data, RUNS)
-    return roots
+    done: list[str] = []
+    for spec in RUN_SPECS.values():
+        for kind, data, cams, floors in (
+            ("floor", floor_data, ["centre"], [1, 2]),
+            ("run", run_data, list(CAMERAS), None),
+        ):
+            if missing_only and (roots[kind] / spec.name).is_dir():
+                continue
+            write_run(roots[kind], data, spec, cams, only_floors=floors)
+            done.append(f"{roots[kind].name}/{spec.name}")
+    if not (missing_only and (roots["pretrain"] / "pretrain" / "manifest.json").is_file()):
+        write_pretrain(roots["pretrain"], base, p.pretrain_pairs, p.pretrain_days)
+        done.append("pretrain")
+    if done:
+        write_preview(out / "preview.png", floor_data, [s.text for s in RUN_SPECS.values()])
+    return done
 
 
 class InMemoryPairs(Dataset[dict[str, Tensor]]):
@@ -209,3 +211,22 @@ def predict(
         out.append((t, q, b["translation"], b["quaternion"], b["floor"]))
     pt, pq, tt, tq, fl = (torch.cat(x) for x in zip(*out, strict=True))
     return pt, pq, tt, tq, fl
+
+
+def car_sensitivity(task: PoseRegressionTask, a: Dataset[Any], b: Dataset[Any]) -> dict[str, float]:
+    """How far the predicted pose moves when only the cars change.
+
+    ``a`` and ``b`` are the same views rendered with two car draws (e.g. D1T1 and D1T3, which
+    drives D1T1's route with every car redrawn), frame for frame; the figures are the median
+    distance between the two predictions of each frame (metres, 6-DoF and 2-D) and the
+    median angle between them (degrees). A model that ignores the cars scores exactly 0.
+
+    Raises:
+        ValueError: the two data sets do not hold the same views.
+    """
+    pa, qa, ta, _, _ = predict(task, a)
+    pb, qb, tb, _, _ = predict(task, b)
+    if ta.shape != tb.shape or not torch.equal(ta, tb):
+        raise ValueError("car sensitivity needs the same views under two car draws")
+    summ = pose_errors(pa, qa, pb, qb).summary()
+    return {k: summ[k] for k in ("median_t", "median_t2d", "median_rot")}
