@@ -54,11 +54,11 @@ from blindkit.experiments.carpark_stages import (
     CAMERAS,
     RUNS,
     InMemoryPairs,
-    car_sensitivity,
     fit_head,
     fit_posenet,
     log_stage,
     make_data,
+    pose_change,
     predict,
     train_encoder,
 )
@@ -217,8 +217,10 @@ def _pose_models(
                 p.head_epochs_run,
                 p.posenet_epochs_run,
             )
+            preds = {}
             for table, run in CROSSRUN:
                 pt, pq, tt, tq, fl = predict(task, data_for(model, ("run", run, cam)))
+                preds[run] = (pt, pq, tt)
                 summ = pose_errors(pt, pq, tt, tq).summary()
                 results[table].setdefault(model, {})[cam] = summ["median_t"]
                 results["rotation"].setdefault(model, {})[f"{run}/{cam}"] = summ["median_rot"]
@@ -236,8 +238,8 @@ def _pose_models(
                         )
                         entry["pred"][model] = pt[sel]
             # Only the cars change between D1T1 and D1T3 (same views, light and noise).
-            results["sensitivity"].setdefault(model, {})[cam] = car_sensitivity(
-                task, data_for(model, ("run", "D1T1", cam)), data_for(model, ("run", "D1T3", cam))
+            results["sensitivity"].setdefault(model, {})[cam] = pose_change(
+                preds["D1T1"], preds["D1T3"]
             )
             log_stage(
                 f"seed {seed} tables II/III {model} {cam}: "

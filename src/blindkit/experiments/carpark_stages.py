@@ -42,6 +42,7 @@ __all__ = [
     "fit_posenet",
     "log_stage",
     "make_data",
+    "pose_change",
     "predict",
     "train_encoder",
 ]
@@ -226,6 +227,14 @@ def car_sensitivity(task: PoseRegressionTask, a: Dataset[Any], b: Dataset[Any]) 
     """
     pa, qa, ta, _, _ = predict(task, a)
     pb, qb, tb, _, _ = predict(task, b)
+    return pose_change((pa, qa, ta), (pb, qb, tb))
+
+
+def pose_change(
+    a: tuple[Tensor, Tensor, Tensor], b: tuple[Tensor, Tensor, Tensor]
+) -> dict[str, float]:
+    """:func:`car_sensitivity` from predictions ``(pred_t, pred_q, true_t)`` of the two draws."""
+    (pa, qa, ta), (pb, qb, tb) = a, b
     if ta.shape != tb.shape or not torch.equal(ta, tb):
         raise ValueError("car sensitivity needs the same views under two car draws")
     summ = pose_errors(pa, qa, pb, qb).summary()
