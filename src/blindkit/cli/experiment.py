@@ -20,7 +20,7 @@ EXPERIMENTS: dict[str, tuple[str, str]] = {
         "the ablation of the Siamese objective: baseline and blind variants, held-out scores",
     ),
     "carpark": (
-        "blindkit.experiments.carpark:main",
+        "blindkit.cli.experiment_carpark:main",
         "the paper's car-park localisation tables (cross-floor, cross-run)",
     ),
 }

@@ -22,13 +22,10 @@ The whole chain, from nothing:
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
-import sys
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +55,7 @@ from blindkit.experiments.carpark_stages import (
 )
 from blindkit.sim.carpark.layout import CarparkLayout
 
-__all__ = ["PRESETS", "Preset", "main", "run_experiment"]
+__all__ = ["PRESETS", "Preset", "run_experiment"]
 
 MODELS = ("posenet", "nonblind", "blind")
 
@@ -305,26 +302,3 @@ def _materialise(ds: Dataset[Any]) -> Dataset[Any]:
     sub.files = [base.files[i] for i in idx.tolist()]
     sub.images = [base.images[i] for i in idx.tolist()] if base.images is not None else None
     return sub
-
-
-def main(argv: Sequence[str]) -> int:
-    """Entry of ``blindkit experiment carpark``."""
-    ap = argparse.ArgumentParser(
-        prog="blindkit experiment carpark", description=__doc__.split("\n")[0]
-    )
-    ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="protocol size")
-    ap.add_argument("--out", type=Path, default=Path("runs/carpark"), help="output folder")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the data and of every training")
-    ap.add_argument("--reuse", action="store_true", help="keep data and encoders already in --out")
-    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
-    args = ap.parse_args(list(argv))
-    preset = PRESETS[args.preset]
-    if args.threads is not None:
-        preset = replace(preset, threads=args.threads)
-    try:
-        doc = run_experiment(args.out, preset, args.seed, args.reuse)
-    except (ValueError, OSError) as exc:
-        print(f"blindkit experiment carpark: error: {exc}", file=sys.stderr)
-        return 2
-    print((args.out / "results.md").read_text())
-    return 0 if doc else 1

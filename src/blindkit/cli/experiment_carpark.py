@@ -1,0 +1,45 @@
+"""``blindkit experiment carpark``: the options of the car-park experiment.
+
+The experiment itself is :func:`blindkit.experiments.carpark.run_experiment`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from blindkit.experiments import carpark
+from blindkit.experiments.carpark import PRESETS, run_experiment
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    """Every option of ``blindkit experiment carpark``."""
+    ap = argparse.ArgumentParser(
+        prog="blindkit experiment carpark", description=(carpark.__doc__ or "").split("\n")[0]
+    )
+    ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="protocol size")
+    ap.add_argument("--out", type=Path, default=Path("runs/carpark"), help="output folder")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the data and of every training")
+    ap.add_argument("--reuse", action="store_true", help="keep data and encoders already in --out")
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
+    return ap
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit experiment carpark``."""
+    args = _parser().parse_args(list(argv))
+    preset = PRESETS[args.preset]
+    if args.threads is not None:
+        preset = replace(preset, threads=args.threads)
+    try:
+        doc = run_experiment(args.out, preset, args.seed, args.reuse)
+    except (ValueError, OSError) as exc:
+        print(f"blindkit experiment carpark: error: {exc}", file=sys.stderr)
+        return 2
+    print((args.out / "results.md").read_text())
+    return 0 if doc else 1
