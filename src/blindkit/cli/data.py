@@ -13,7 +13,7 @@ __all__ = ["DATA_COMMANDS", "main"]
 DATA_COMMANDS: dict[str, tuple[str, str]] = {
     "overlay-set": ("blindkit.data.overlay_set_cli:main", "write a fixed evaluation overlay set"),
     "preview": ("blindkit.data.preview:main", "write a grid of what a recipe trains on"),
-    "carpark": ("blindkit.sim.carpark.writer:main", "render the car-park simulator to disk"),
+    "carpark": ("blindkit.cli.data_carpark:main", "render the car-park simulator to disk"),
 }
 
 

@@ -18,14 +18,13 @@ never appear in the evaluation runs.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import random
 import sys
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +42,7 @@ from blindkit.sim.carpark.render import CarparkRenderer
 from blindkit.sim.carpark.scene import RunSpec, SimError, run_scene
 from blindkit.sim.carpark.trajectory import TrajectoryConfig, drive
 
-__all__ = ["CarparkData", "main", "write_pretrain", "write_run"]
+__all__ = ["CarparkData", "write_pretrain", "write_preview", "write_run"]
 
 MANIFEST = "carpark.json"
 
@@ -307,133 +306,3 @@ def write_preview(
         floors = ",".join(str(int(v)) for v in views.level)
         rows.append((f"{spec.name} {camera}, floors {floors}", res.rgb, res.instance))
     return preview_grid(rows, path)
-
-
-def _ints(text: str) -> list[int]:
-    try:
-        return [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}"
-        ) from None
-
-
-def _parser() -> argparse.ArgumentParser:
-    from blindkit.cli.options import (
-        OneLineParser,
-        device,
-        float_above,
-        float_in_range,
-        int_in_range,
-    )
-
-    p = OneLineParser(prog="blindkit data carpark", description=__doc__.split("\n")[0])
-    p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument(
-        "--size", type=int_in_range(8, 4096), default=128, help="image side in pixels (128)"
-    )
-    p.add_argument("--floors", type=int_in_range(1, 100), default=6, help="storeys (default 6)")
-    p.add_argument("--runs", default="D1T1,D1T2,D2T1", help="comma-separated D<day>T<trial> runs")
-    p.add_argument("--cameras", default="left,right,centre", help="rig cameras to render")
-    p.add_argument("--spacing", type=float_above(0), default=0.5, help="metres between frames")
-    p.add_argument("--only-floors", type=_ints, default=None, help="keep frames on these floors")
-    p.add_argument("--seed", type=int, default=0, help="base seed")
-    p.add_argument(
-        "--occupancy", type=float_in_range(0, 1), default=0.75, help="mean bay occupancy"
-    )
-    p.add_argument(
-        "--churn", type=float_in_range(0, 1), default=0.1, help="fraction of cars changed per run"
-    )
-    p.add_argument("--floor-cues", action="store_true", help="colour-code the floors")
-    p.add_argument("--fog", type=float_in_range(0), default=0.0, help="fog density per metre")
-    p.add_argument(
-        "--pretrain",
-        type=int_in_range(0),
-        default=0,
-        metavar="N",
-        help="also write N pretraining pairs",
-    )
-    p.add_argument(
-        "--pretrain-days", type=int_in_range(1), default=4, help="days of the pretraining split"
-    )
-    p.add_argument("--preview", action="store_true", help="write a preview picture")
-    p.add_argument("--preview-out", type=Path, default=None, help="preview path (DIR/preview.png)")
-    p.add_argument("--batch", type=int_in_range(1), default=8, help="views per render call")
-    p.add_argument("--threads", type=int_in_range(1), default=None, help="torch CPU threads")
-    p.add_argument("--device", type=device, default="cpu", help="render device (cpu, cuda)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument(
-        "--overwrite", action="store_true", help="replace runs already in --out (refused otherwise)"
-    )
-    return p
-
-
-def _check_out(args: argparse.Namespace, runs: Sequence[str]) -> None:
-    """Refuse, before any rendering, outputs that exist (unless ``--overwrite``)."""
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise SimError(f"--out {out} is a file, not a folder")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise SimError(f"--out {out} is under the file {parent}")
-            if not os.access(parent, os.W_OK | os.X_OK):
-                raise SimError(f"--out {out}: the folder {parent} is not writable")
-            break
-    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
-        raise SimError(f"--out {out}: the folder is not writable")
-    targets = [out / r for r in runs] + ([out / "pretrain"] if args.pretrain else [])
-    if args.preview:
-        targets.append(args.preview_out or out / "preview.png")
-    existing = [t for t in targets if t.exists()]
-    if existing and not args.overwrite:
-        raise SimError(
-            f"{existing[0]} already exists; choose a new --out or pass --overwrite to replace it"
-        )
-
-
-def main(argv: Sequence[str]) -> int:
-    """Entry of ``blindkit data carpark``."""
-    args = _parser().parse_args(list(argv))
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    try:
-        runs = [r.strip() for r in args.runs.split(",") if r.strip()]
-        for r in runs:
-            RunSpec.parse(r)
-        _check_out(args, runs)
-        data = CarparkData(
-            size=args.size,
-            floors=args.floors,
-            seed=args.seed,
-            occupancy=args.occupancy,
-            churn=args.churn,
-            floor_cues=args.floor_cues,
-            fog=args.fog,
-            spacing=args.spacing,
-            batch=args.batch,
-            device=args.device,
-        )
-        cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
-        for c in cameras:
-            find_camera(c)
-        for r in runs:
-            write_run(args.out, data, r, cameras, args.only_floors, progress=not args.quiet)
-        if args.pretrain:
-            write_pretrain(
-                args.out, data, args.pretrain, args.pretrain_days, progress=not args.quiet
-            )
-        if args.preview:
-            path = args.preview_out or args.out / "preview.png"
-            write_preview(
-                path, replace(data), runs or ["D1T1"], cameras[-1] if cameras else "centre"
-            )
-            print(f"preview: {path}")
-    except (SimError, ValueError) as exc:
-        print(f"blindkit data carpark: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"blindkit data carpark: error: cannot write {args.out}: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {args.out}")
-    return 0
