@@ -18,7 +18,7 @@ from blindkit.data import (
     OverlaySet,
 )
 from blindkit.data.class_sets import Car, Person
-from blindkit.data.overlay_set_cli import make_overlay_set
+from blindkit.data.overlay_set_make import make_overlay_set
 
 pytestmark = pytest.mark.realdata
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from blindkit.data import BlindDataModule, HeldOutSplit, OverlaySet
-from blindkit.data.overlay_set_cli import make_overlay_set
+from blindkit.data.overlay_set_make import make_overlay_set
 from blindkit.data.recipe_data import datamodule_from_recipes
 
 pytestmark = pytest.mark.realdata

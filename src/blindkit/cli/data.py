@@ -11,8 +11,8 @@ __all__ = ["DATA_COMMANDS", "main"]
 
 #: action -> (``module:function`` taking argv and returning an exit code, help).
 DATA_COMMANDS: dict[str, tuple[str, str]] = {
-    "overlay-set": ("blindkit.data.overlay_set_cli:main", "write a fixed evaluation overlay set"),
-    "preview": ("blindkit.data.preview:main", "write a grid of what a recipe trains on"),
+    "overlay-set": ("blindkit.cli.data_overlay_set:main", "write a fixed evaluation overlay set"),
+    "preview": ("blindkit.cli.data_preview:main", "write a grid of what a recipe trains on"),
     "carpark": ("blindkit.cli.data_carpark:main", "render the car-park simulator to disk"),
 }
 

@@ -230,6 +230,27 @@ class Overlay(nn.Module):
         if seed is not None:
             self.reseed(seed)
 
+    def with_objects(self, k_min: int, k_max: int) -> Overlay:
+        """A new module with the same parameters but ``k_min`` to ``k_max`` objects each.
+
+        The new module has no generator of its own (pass ``generator=`` when calling it).
+        """
+        b, c, s, h = self.jitter
+        return Overlay(
+            k_min=k_min,
+            k_max=k_max,
+            scale=self.scale,
+            rotation=self.rotation,
+            translate=self.translate,
+            flip=self.flip,
+            brightness=b,
+            contrast=c,
+            saturation=s,
+            hue=h,
+            feather=self.feather,
+            binary_threshold=self.binary_threshold,
+        )
+
     def reseed(self, seed: int) -> None:
         """Restart the module's random stream at ``seed``."""
         self.generator = torch.Generator().manual_seed(int(seed))

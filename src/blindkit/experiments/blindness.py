@@ -117,7 +117,7 @@ def _prepare(
     name: str, out: Path, p: BlindnessPreset, coco_root: Path, seed: int, log: _Log
 ) -> _Dataset:
     from blindkit.data.datamodule import BlindDataModule
-    from blindkit.data.overlay_set_cli import make_overlay_set
+    from blindkit.data.overlay_set_make import make_overlay_set
     from blindkit.data.recipe_data import datamodule_from_recipes
     from blindkit.experiments import quickstart as qs
 

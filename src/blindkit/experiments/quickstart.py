@@ -10,7 +10,7 @@ The chain (each stage reuses what a previous run left in ``--out`` when it still
    data (cars cut out of the frames with cars, pasted onto the car-free frames); a car-blind
    :class:`~blindkit.tasks.BlindTask`, then the non-blind :class:`~blindkit.tasks.VQVAETask`
    trained identically (the same recipe with ``--model vqvae``: network, steps, batches, seed).
-3. *Overlay set* (:func:`blindkit.data.overlay_set_cli.make_overlay_set`): fixed samples made
+3. *Overlay set* (:func:`blindkit.data.overlay_set_make.make_overlay_set`): fixed samples made
    only from the held-out split, one pasted car each.
 4. *Evaluation* (:func:`blindkit.evaluation.evaluate`) against identity, Telea and
    Navier-Stokes inpainting given the mask and the non-blind VQ-VAE, on the overlay set and on
@@ -290,7 +290,7 @@ def run_quickstart(
 def _run(out: Path, p: Preset, seed: int, force_data: bool) -> dict[str, Any]:
     from blindkit.data.datamodule import BlindDataModule
     from blindkit.data.overlay_set import OverlaySet
-    from blindkit.data.overlay_set_cli import make_overlay_set
+    from blindkit.data.overlay_set_make import make_overlay_set
     from blindkit.data.recipe_data import datamodule_from_recipes
     from blindkit.data.source import HeldOutSplit
     from blindkit.evaluation import evaluate

@@ -1,0 +1,59 @@
+"""``blindkit data preview --config RECIPE --out grid.png``: see what a recipe trains on.
+
+The grid is :func:`blindkit.data.preview.preview_grid`.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from blindkit.cli.options import OneLineParser, int_in_range, output_file
+from blindkit.data.datamodule import BlindDataModule
+from blindkit.data.errors import DataError
+from blindkit.data.preview import preview_grid
+from blindkit.data.recipe_data import datamodule_from_recipes
+from blindkit.recipe import RecipeError
+from blindkit.tasks.base import save_image_grid
+
+__all__ = ["main"]
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry of ``blindkit data preview``; returns the exit status."""
+    p = OneLineParser(
+        prog="blindkit data preview",
+        description="Write a grid of (x_c, x_c', M, natural) from a recipe's data pipeline.",
+    )
+    p.add_argument("--config", action="append", required=True, help="recipe(s), merged in order")
+    p.add_argument("--out", required=True, type=output_file, help="PNG file to write")
+    p.add_argument("--n", type=int_in_range(1, 1024), default=8, help="columns (8)")
+    p.add_argument("--seed", type=int, default=0, help="seed (0)")
+    p.add_argument("--split", choices=["train", "val"], default="train")
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="decode every image of the recipe's data first (verify_images: true), so a broken "
+        "image anywhere is reported, not only in the columns drawn",
+    )
+    args = p.parse_args(list(argv))
+    try:
+        dm = datamodule_from_recipes(args.config, {"verify_images": True} if args.verify else None)
+        if not isinstance(dm, BlindDataModule):
+            p.error(f"the recipe's data is {type(dm).__name__}; preview needs a BlindDataModule")
+        grid = preview_grid(dm, args.n, args.seed, train=args.split == "train")
+        path = save_image_grid(grid, Path(args.out))
+    except (DataError, RecipeError, ValueError) as exc:
+        print(f"blindkit data preview: error: {exc}", file=sys.stderr)
+        return 2
+    print(dm.describe())
+    nat = ", natural" if dm.train_naturals is not None else ""
+    print(f"wrote {path} (rows: x_c, x_c', M{nat})")
+    if not args.verify:
+        print(
+            "note: only the images drawn were read; --verify decodes them all (images are "
+            "checked when first read in training)",
+            file=sys.stderr,
+        )
+    return 0
