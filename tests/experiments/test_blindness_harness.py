@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from blindkit.checkpoint import load_checkpoint
-from blindkit.experiments.blindness import VARIANTS, main
+from blindkit.cli.experiment_blindness import main
+from blindkit.experiments.blindness import VARIANTS
 from blindkit.experiments.blindness_report import aggregate
 
 

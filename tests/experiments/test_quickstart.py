@@ -10,10 +10,10 @@ import torch
 import yaml
 
 from blindkit.checkpoint import load_vqvae
+from blindkit.cli.experiment_quickstart import main
 from blindkit.data import OverlaySet
 from blindkit.data.io import read_image
 from blindkit.evaluation import METRICS_SCHEMA, validate
-from blindkit.experiments.quickstart import main
 
 
 @pytest.fixture(scope="module")

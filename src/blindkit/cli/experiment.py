@@ -12,11 +12,11 @@ __all__ = ["EXPERIMENTS", "main"]
 #: name -> (``module:function`` taking argv and returning an exit code, help).
 EXPERIMENTS: dict[str, tuple[str, str]] = {
     "quickstart": (
-        "blindkit.experiments.quickstart:main",
+        "blindkit.cli.experiment_quickstart:main",
         "the main job: car-blind training on generated data, evaluation, report",
     ),
     "blindness": (
-        "blindkit.experiments.blindness:main",
+        "blindkit.cli.experiment_blindness:main",
         "the ablation of the Siamese objective: baseline and blind variants, held-out scores",
     ),
     "carpark": (

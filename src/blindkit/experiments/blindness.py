@@ -20,10 +20,8 @@ same recipe, preset and seed is reused (``--force`` trains again).
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -42,7 +40,6 @@ __all__ = [
     "VARIANTS",
     "BlindnessError",
     "BlindnessPreset",
-    "main",
     "run_blindness",
 ]
 
@@ -395,53 +392,3 @@ def run_blindness(
 
 def _f(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.3f}"
-
-
-def main(argv: Sequence[str]) -> int:
-    """Entry of ``blindkit experiment blindness``."""
-    ap = argparse.ArgumentParser(
-        prog="blindkit experiment blindness",
-        description="Train the non-blind baseline and blind variants at an equal budget on the "
-        "car park and COCO128, score them on held-out data, write OUT/results.md and .json.",
-    )
-    ap.add_argument("--out", type=Path, default=Path("runs/blindness"), help="output folder")
-    ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="run size")
-    ap.add_argument(
-        "--variants",
-        default="paper,code,code_image,warmup_w1,warmup_w03",
-        help=f"comma-separated, from: {', '.join(VARIANTS)}",
-    )
-    ap.add_argument(
-        "--datasets",
-        default=",".join(DATASETS),
-        help=f"comma-separated, from: {', '.join(DATASETS)}",
-    )
-    ap.add_argument("--seeds", type=int, default=1, help="trainings per variant (seeds 0..N-1)")
-    ap.add_argument(
-        "--coco-root", type=Path, default=Path("../shared/data/coco128"), help="COCO128 folder"
-    )
-    ap.add_argument("--force", action="store_true", help="train again where a run exists")
-    ap.add_argument(
-        "--no-train",
-        action="store_true",
-        help="score only the trainings already finished in --out (skip the others)",
-    )
-    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (0: default)")
-    args = ap.parse_args(list(argv))
-    try:
-        run_blindness(
-            args.out,
-            PRESETS[args.preset],
-            [v for v in args.variants.split(",") if v],
-            [d for d in args.datasets.split(",") if d],
-            args.seeds,
-            args.coco_root,
-            args.force,
-            args.threads or None,
-            not args.no_train,
-        )
-    except (ValueError, OSError, BlindnessError) as exc:
-        print(f"blindkit experiment blindness: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"results: {args.out / 'results.md'}")
-    return 0

@@ -19,10 +19,8 @@ The chain (each stage reuses what a previous run left in ``--out`` when it still
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -33,9 +31,9 @@ import torch
 import yaml
 
 from blindkit.errors import BlindkitError
-from blindkit.experiments.quickstart_report import headline, print_headline, write_quickstart_report
+from blindkit.experiments.quickstart_report import headline, write_quickstart_report
 
-__all__ = ["PRESETS", "Preset", "QuickstartError", "main", "run_quickstart"]
+__all__ = ["PRESETS", "Preset", "QuickstartError", "run_quickstart"]
 
 RECIPE = "quickstart"
 
@@ -398,34 +396,3 @@ def _set_ok(root: Path, n: int, seed: int, size: tuple[int, int]) -> bool:
         and len(manifest.get("samples", [])) == n
         and manifest.get("size") == list(size)
     )
-
-
-def main(argv: Sequence[str]) -> int:
-    """Entry of ``blindkit experiment quickstart``."""
-    ap = argparse.ArgumentParser(
-        prog="blindkit experiment quickstart",
-        description="Render car-park data, train a car-blind encoder and a non-blind baseline "
-        "with recipes/quickstart.yaml, evaluate them against mask-given inpainting, write "
-        "OUT/report.md.",
-    )
-    ap.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="output folder")
-    ap.add_argument("--preset", choices=sorted(PRESETS), default="default", help="run size")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the data and the trainings")
-    ap.add_argument("--force-data", action="store_true", help="re-render data already in --out")
-    ap.add_argument(
-        "--threads",
-        type=int,
-        default=1,
-        help="torch CPU threads (1: on a shared 2-core CPU one thread was several times faster "
-        "than two; 0 keeps torch's default)",
-    )
-    args = ap.parse_args(list(argv))
-    try:
-        summary = run_quickstart(
-            args.out, PRESETS[args.preset], args.seed, args.force_data, args.threads or None
-        )
-    except (ValueError, OSError, QuickstartError) as exc:
-        print(f"blindkit experiment quickstart: error: {exc}", file=sys.stderr)
-        return 2
-    print_headline(summary, args.out)
-    return 0
