@@ -1,22 +1,21 @@
 """The ``blindkit`` console script.
 
 ``fit``, ``validate``, ``test`` and ``predict`` go to :class:`BlindkitCLI` (LightningCLI);
-the other commands are small argparse programs listed in :data:`COMMANDS`. Plugins (declared
-entry points, ``--plugins PATH`` and ``BLINDKIT_PLUGINS``) are imported before anything
-parses, so their short names resolve in recipes.
+the other commands are small argparse programs under ``blindkit.cli``, listed in
+:data:`~blindkit.cli.commands.COMMANDS` and dispatched by :mod:`blindkit.cli.dispatch`.
+Plugins (declared entry points, ``--plugins PATH`` and ``BLINDKIT_PLUGINS``) are imported
+before anything parses, so their short names resolve in recipes.
 """
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from blindkit.cli import messages
-from blindkit.cli.experiment import EXPERIMENTS
+from blindkit.cli.commands import COMMANDS
 from blindkit.errors import BlindkitError
 from blindkit.registry import PLUGIN_PATH_ENV, PluginError, load_plugins
 from blindkit.trust import allow_import
@@ -25,26 +24,6 @@ __all__ = ["COMMANDS", "main"]
 
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 _NO_GROUP = "blindkit.no-entry-points"  # loads only the paths given
-
-#: name -> (``module:function`` taking the remaining argv and returning an exit code, help).
-COMMANDS: dict[str, tuple[str, str]] = {
-    "plugins": ("blindkit.cli.plugins:main", "list registered components and their origin"),
-    "data": ("blindkit.cli.data:main", "make data: overlay-set, preview, carpark"),
-    "evaluate": (
-        "blindkit.cli.evaluate:main",
-        "score blindness of a checkpoint (metrics + report)",
-    ),
-    "remove": ("blindkit.cli.remove:main", "decode images through a blind model, no mask"),
-    "export": (
-        "blindkit.cli.export:main",
-        "export the encoder or the autoencoder (onnx, pt2, torchscript)",
-    ),
-    "experiment": (
-        "blindkit.cli.experiment:main",
-        f"run a whole experiment chain ({', '.join(EXPERIMENTS)})",
-    ),
-    "recipe": ("blindkit.cli.recipe:main", "list, show and validate recipes"),
-}
 
 
 def _usage() -> str:
@@ -61,11 +40,7 @@ def _usage() -> str:
         "",
         "other commands:",
     ]
-    lines += [
-        f"  {name:<10} {help_}"
-        for name, (target, help_) in sorted(COMMANDS.items())
-        if _available(target)
-    ]
+    lines += COMMANDS.listing()
     lines += [
         "",
         "options:",
@@ -76,13 +51,6 @@ def _usage() -> str:
         "  --verbose       on an error, also print the errors behind its one line (tracebacks)",
     ]
     return "\n".join(lines)
-
-
-def _available(target: str) -> bool:
-    try:
-        return importlib.util.find_spec(target.partition(":")[0]) is not None
-    except ModuleNotFoundError:
-        return False
 
 
 def _split_option(argv: list[str], option: str) -> tuple[list[str], list[str]]:
@@ -172,11 +140,11 @@ def _run(args: list[str]) -> int:
         finally:
             sys.argv = saved
         return 0
-    if command not in COMMANDS or not _available(COMMANDS[command][0]):
+    sub = COMMANDS.find(command)
+    if sub is None:
         print(f"blindkit: error: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    module, _, func = COMMANDS[command][0].partition(":")
-    return int(getattr(importlib.import_module(module), func)(args[1:]) or 0)
+    return sub.run(args[1:])
 
 
 if __name__ == "__main__":
