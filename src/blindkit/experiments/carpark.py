@@ -27,13 +27,10 @@ the same data and every cell is a mean +- standard deviation.
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
-import sys
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +62,7 @@ from blindkit.experiments.carpark_stages import (
 from blindkit.experiments.carpark_stats import aggregate
 from blindkit.sim.carpark.layout import CarparkLayout
 
-__all__ = ["PRESETS", "Preset", "main", "run_experiment"]
+__all__ = ["PRESETS", "Preset", "run_experiment"]
 
 MODELS = ("posenet", "nonblind", "blind")
 #: Tables II/III and the distractor run: the test run of each cross-run table.
@@ -263,29 +260,3 @@ def _materialise(ds: Dataset[Any]) -> Dataset[Any]:
     sub.files = [base.files[i] for i in idx.tolist()]
     sub.images = [base.images[i] for i in idx.tolist()] if base.images is not None else None
     return sub
-
-
-def main(argv: Sequence[str]) -> int:
-    """Entry of ``blindkit experiment carpark``."""
-    ap = argparse.ArgumentParser(
-        prog="blindkit experiment carpark", description=__doc__.split("\n")[0]
-    )
-    ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="protocol size")
-    ap.add_argument("--out", type=Path, default=Path("runs/carpark"), help="output folder")
-    ap.add_argument(
-        "--seed", type=int, default=0, help="seed of the data and of the first training"
-    )
-    ap.add_argument("--reuse", action="store_true", help="keep data and encoders already in --out")
-    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
-    ap.add_argument("--seeds", type=int, default=1, help="training seeds (mean +- sd per cell)")
-    args = ap.parse_args(list(argv))
-    try:
-        preset = replace(PRESETS[args.preset], seeds=args.seeds)
-        if args.threads is not None:
-            preset = replace(preset, threads=args.threads)
-        doc = run_experiment(args.out, preset, args.seed, args.reuse)
-    except (ValueError, OSError) as exc:
-        print(f"blindkit experiment carpark: error: {exc}", file=sys.stderr)
-        return 2
-    print((args.out / "results.md").read_text())
-    return 0 if doc else 1
