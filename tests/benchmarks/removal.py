@@ -41,11 +41,11 @@ import torch
 
 
 def _scenes(root: Path, n: int, size: int) -> list[Path]:
-    from blindkit.data import SyntheticShapes
+    from blindkit.data import shape_pairs
     from blindkit.data.io import write_png
 
-    ds = SyntheticShapes(length=n, size=size, seed=0)
-    return [write_png(root / f"scene{i:04d}.png", ds[i]["overlay"]) for i in range(n)]
+    overlay = shape_pairs(n, size, seed=0)["overlay"]
+    return [write_png(root / f"scene{i:04d}.png", overlay[i]) for i in range(n)]
 
 
 def _psnr(a: Path, b: Path) -> float:

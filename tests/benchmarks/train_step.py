@@ -20,15 +20,13 @@ import time
 
 import torch
 
-from blindkit.data import SyntheticShapes
+from blindkit.data import shape_pairs
 from blindkit.models import VQVAE2
 from blindkit.tasks import BlindTask, VQVAETask
 
 
 def _batch(n: int, size: int) -> dict[str, torch.Tensor]:
-    ds = SyntheticShapes(n, size, seed=0)
-    items = [ds[i] for i in range(n)]
-    return {k: torch.stack([it[k] for it in items]) for k in items[0]}
+    return dict(shape_pairs(n, size, seed=0))
 
 
 def _step_fn(task, batch, bf16: bool):

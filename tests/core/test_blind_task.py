@@ -2,15 +2,13 @@ import pytest
 import torch
 
 from blindkit.batch import validate_blind_batch
-from blindkit.data import SyntheticShapes
+from blindkit.data import shape_pairs
 from blindkit.models import VQVAE2
 from blindkit.tasks import BlindTask, NonFiniteLossError
 
 
 def _batch(n=4, size=32, natural=False):
-    ds = SyntheticShapes(n, size, seed=3, natural=natural)
-    items = [ds[i] for i in range(n)]
-    return {k: torch.stack([it[k] for it in items]) for k in items[0]}
+    return shape_pairs(n, size, seed=3, natural=natural)
 
 
 def test_one_batched_forward_pass(tiny_net_kwargs, monkeypatch):

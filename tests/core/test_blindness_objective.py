@@ -7,7 +7,7 @@ import warnings
 import pytest
 import torch
 
-from blindkit.data import SyntheticShapes
+from blindkit.data import shape_pairs
 from blindkit.losses import code_agreement_loss, siamese_latent_loss
 from blindkit.models import VQVAE2
 from blindkit.tasks import BlindTask
@@ -15,9 +15,7 @@ from blindkit.tasks.collapse import CollapseMonitor, latent_shift_ratio
 
 
 def _batch(n=4, size=32):
-    ds = SyntheticShapes(n, size, seed=3)
-    items = [ds[i] for i in range(n)]
-    return {k: torch.stack([it[k] for it in items]) for k in items[0]}
+    return shape_pairs(n, size, seed=3)
 
 
 def test_code_agreement_gradient_vanishes_on_the_clean_code_and_points_to_it():

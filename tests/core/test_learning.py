@@ -35,7 +35,7 @@ def _train(task_cls, tiny_net_kwargs, **kw):
 
 def _inside_error(task, dm):
     task.eval()
-    batch = next(iter(dm.val_dataloader()))
+    batch, _ = dm.compose(next(iter(dm.val_dataloader())), train=False)
     with torch.no_grad():
         recon, _ = task.net(batch["overlay"], update=False)
     m = batch["overlay_mask"]

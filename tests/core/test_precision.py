@@ -34,6 +34,7 @@ def test_trains_without_nans(precision, task_cls, tiny_net_kwargs):
 
 class _NaNData(SyntheticShapesDataModule):
     def on_after_batch_transfer(self, batch, dataloader_idx):
+        batch = super().on_after_batch_transfer(batch, dataloader_idx)
         if self.trainer.global_step == 3:
             batch["overlay"] = batch["overlay"] * float("nan")
         return batch

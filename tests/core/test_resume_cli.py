@@ -150,3 +150,58 @@ def test_a_missing_checkpoint_is_one_line(tmp_path, capsys):
     missing = tmp_path / "nope.ckpt"
     assert main(["validate", "--config", "tiny_blind", "--ckpt_path", str(missing)]) == 2
     assert f"checkpoint {missing} does not exist" in _one_error(capsys)
+
+
+# blind-pairs (BlindDataModule) with augmentation and natural images: 40 generated backgrounds
+# in batches of 8, 5 steps an epoch. The omega schedule is off, so a run cut at step 7 (in the
+# middle of the second epoch) has the schedule of the full 12-step run.
+BLIND_PAIRS = """
+blindkit_recipe: 1
+seed_everything: 0
+trainer: {accelerator: cpu, devices: 1, logger: false, enable_progress_bar: false,
+          limit_val_batches: 0}
+model:
+  class_path: blind
+  init_args:
+    omega_warmup: 0.0
+    omega_ramp: 0.0
+    net:
+      class_path: vqvae2
+      init_args: {channels: 16, res_blocks: 1, res_channels: 8, embed_dim: 8, num_codes: 16}
+data:
+  class_path: blind-pairs
+  init_args:
+    sources:
+      - class_path: shapes
+        init_args: {backgrounds: 32, held_out_backgrounds: 8, objects: 16, held_out_objects: 4,
+                    natural: true, size: 32}
+    class_set: {class_path: classes, init_args: {names: [shape]}}
+    held_out: {class_path: blindkit.data.source.HeldOutSplit, init_args: {fraction: 0.0}}
+    image_size: 32
+    cutout_size: 32
+    batch_size: 8
+    natural_ratio: 0.5
+"""
+
+
+def test_blind_pairs_resumes_mid_epoch_to_the_weights_of_an_uninterrupted_run(tmp_path):
+    recipe = tmp_path / "pairs.yaml"
+    recipe.write_text(BLIND_PAIRS)
+
+    def fit(root: str, steps: int, *extra: str) -> dict:
+        args = ["--config", str(recipe), "--trainer.max_steps", str(steps)]
+        assert main(["fit", *args, "--trainer.default_root_dir", root, *extra]) == 0
+        (last,) = (tmp_path / root).rglob("last.ckpt")
+        return torch.load(last, weights_only=True)
+
+    full = fit("full", 12)
+    half = fit("half", 7)
+    assert half["global_step"] == 7
+    assert half["BlindDataModule"] == {"epoch": 1, "batches": 2}  # mid-epoch
+    (half_path,) = (tmp_path / "half").rglob("last.ckpt")
+    resumed = fit("resumed", 12, "--ckpt_path", str(half_path))
+    assert full["global_step"] == resumed["global_step"] == 12
+    for key, value in full["state_dict"].items():
+        assert torch.allclose(value.float(), resumed["state_dict"][key].float(), atol=1e-6), key
+    w = "net.enc_b.net.0.weight"
+    assert not torch.equal(half["state_dict"][w], resumed["state_dict"][w])

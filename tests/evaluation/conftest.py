@@ -8,7 +8,7 @@ import lightning.pytorch as pl
 import pytest
 import torch
 
-from blindkit.data import SyntheticShapes, SyntheticShapesDataModule
+from blindkit.data import SyntheticShapesDataModule, shape_pairs
 from blindkit.data.overlay_set import write_overlay_set
 from blindkit.models import VQVAE2
 from blindkit.tasks import BlindTask, VQVAETask
@@ -53,10 +53,10 @@ def tiny_ckpts(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 @pytest.fixture(scope="session")
 def tiny_overlay_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """12 shape samples at 32 px in two classes; sample 0 ("disc") has an empty mask."""
-    ds = SyntheticShapes(length=12, size=32, seed=7)
+    pairs = shape_pairs(12, 32, seed=7)
     samples = []
-    for i in range(len(ds)):
-        s = ds[i]
+    for i in range(12):
+        s = {k: v[i] for k, v in pairs.items()}
         mask = s["overlay_mask"]
         overlay = s["overlay"]
         if i == 0:

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from blindkit.checkpoint import load_vqvae
-from blindkit.data import SyntheticShapes
+from blindkit.data import shape_pairs
 from blindkit.evaluation.codebook import CodebookCounter, perplexity
 from blindkit.evaluation.leakage import LeakageAccumulator, grid_mask, latent_leakage
 from blindkit.models import QuantizerOutput, VQVAE2Encoding
@@ -88,10 +88,8 @@ def test_perplexity_and_counter(tiny_ckpts: dict[str, Path]) -> None:
 @torch.no_grad()
 def test_real_network_leaks_where_the_object_is(tiny_ckpts: dict[str, Path]) -> None:
     net = load_vqvae(tiny_ckpts["blind"])
-    ds = SyntheticShapes(length=8, size=32, seed=7)
-    x_c, x_o, m = (
-        torch.stack([ds[i][k] for i in range(8)]) for k in ("image", "overlay", "overlay_mask")
-    )
+    pairs = shape_pairs(8, 32, seed=7)
+    x_c, x_o, m = (pairs[k] for k in ("image", "overlay", "overlay_mask"))
     enc_c = net.encode(x_c, update=False)
     same = latent_leakage(enc_c, net.encode(x_c.clone(), update=False), m)
     for level in ("top", "bottom"):

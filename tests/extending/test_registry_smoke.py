@@ -90,6 +90,9 @@ TINY: dict[tuple[str, str], Callable[[Tiny], Any]] = {
     ("overlay_source", "cutout-folder"): lambda t: REGISTRY.get("overlay_source", "cutout-folder")(
         str(write_cutouts(t.tmp / "cutouts", ["car"]))
     ),
+    ("overlay_source", "shapes"): lambda t: REGISTRY.get("overlay_source", "shapes")(
+        4, 2, 4, 2, natural=True, size=32, class_name="car"
+    ),
     ("mask_provider", "mask-folder"): lambda t: REGISTRY.get("mask_provider", "mask-folder")(
         str(write_mask_folder(t.tmp / "faces", ["car"]) / "img"),
         str(t.tmp / "faces" / "mask"),

@@ -49,19 +49,19 @@ def ckpt_dict(ckpt: Path) -> dict:
 @pytest.fixture(scope="session")
 def overlay_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """4 samples at 32 px of one class ``box`` (read with ``blindkit evaluate``)."""
-    from blindkit.data import SyntheticShapes
+    from blindkit.data import shape_pairs
     from blindkit.data.overlay_set import write_overlay_set
 
-    ds = SyntheticShapes(length=4, size=32, seed=7)
+    pairs = shape_pairs(4, 32, seed=7)
     samples = [
         {
-            "image": s["image"],
-            "overlay": s["overlay"],
-            "overlay_mask": s["overlay_mask"],
+            "image": pairs["image"][i],
+            "overlay": pairs["overlay"][i],
+            "overlay_mask": pairs["overlay_mask"][i],
             "class_name": "box",
             "record": {"i": i},
         }
-        for i, s in ((i, ds[i]) for i in range(len(ds)))
+        for i in range(4)
     ]
     root = tmp_path_factory.mktemp("overlay") / "set"
     return write_overlay_set(root, samples, {"source": "synthetic-shapes"})

@@ -18,7 +18,7 @@ from blindkit.data.folders import CutoutFolder, ImageFolder, MaskFolder
 from blindkit.data.overlay import Overlay, OverlayOutput
 from blindkit.data.overlay_set import OverlaySet, write_overlay_set
 from blindkit.data.source import BadSampleLog, HeldOutSplit, Source, SourceIndex
-from blindkit.data.synthetic import SyntheticShapes, SyntheticShapesDataModule
+from blindkit.data.synthetic import ShapesSource, SyntheticShapesDataModule, shape_pairs
 
 __all__ = [
     "GROUPS",
@@ -41,10 +41,11 @@ __all__ = [
     "OverlayOutput",
     "OverlaySet",
     "OverlaySetError",
+    "ShapesSource",
     "Source",
     "SourceIndex",
-    "SyntheticShapes",
     "SyntheticShapesDataModule",
     "TrainAugmentation",
+    "shape_pairs",
     "write_overlay_set",
 ]

@@ -5,8 +5,10 @@ reaches the device, ``on_after_batch_transfer`` augments it with kornia and past
 from the bank with :class:`~blindkit.data.overlay.Overlay` (torchgeo style), so every batch
 that reaches the task follows :class:`~blindkit.batch.BlindBatch`.
 
-Validation uses the held-out split with overlays drawn from a fixed seed per batch: the same
-pairs every epoch.
+Every random choice of a pair is a function of ``(seed, epoch, index)``
+(:mod:`blindkit.data.seeding`): validation shows the same pairs every epoch, the overlays do
+not depend on the number of processes, and a run resumed mid-epoch
+(:meth:`BlindDataModule.state_dict`) trains on the pairs the uninterrupted run would have.
 
 Setup reads annotations and file listings only: images are verified when first read
 (:mod:`blindkit.data.lazy`), and the cut-out banks are built on first use; ``verify_images``
@@ -32,6 +34,7 @@ from blindkit.data.datasets import BackgroundDataset, NaturalCollate, NaturalDat
 from blindkit.data.errors import ClassSetError, DataError, EmptySplitError
 from blindkit.data.lazy import BAD_SAMPLES, CheckedDataset, ReportingCollate
 from blindkit.data.overlay import Overlay, OverlayOutput
+from blindkit.data.seeding import EpochSampler, per_sample_params, sample_seed, torch_rng_seeded
 from blindkit.data.source import (
     BadSampleLog,
     HeldOutSplit,
@@ -86,6 +89,7 @@ class BlindDataModule(pl.LightningDataModule):
         background_sources: names of the sources whose Z_c serve as backgrounds; ``None``
             uses every source's.
         batch_size: backgrounds per batch.
+        shuffle: shuffle the training backgrounds (an order seeded by ``(seed, epoch)``).
         num_workers: DataLoader workers.
         pin_memory: pin host memory for faster transfer to a GPU.
         persistent_workers: keep workers alive between epochs (needs ``num_workers > 0``).
@@ -96,7 +100,8 @@ class BlindDataModule(pl.LightningDataModule):
         augment: apply ``augmentation`` to training batches.
         augmentation: train-time kornia augmentation; ``None`` uses the defaults.
         mask_mode: ``binary`` puts the binary M in ``overlay_mask``; ``soft`` the
-            compositing weight (feathered edges).
+            compositing weight (feathered edges). The one place the mask mode is chosen:
+            the task uses ``overlay_mask`` as it comes.
         on_bad_sample: ``raise`` at the first bad file, annotation or mask; ``skip`` it and
             count: the skips of setup in one warning at its end, images found bad when first
             read (see ``verify_images``) in one warning per batch that meets new ones.
@@ -105,7 +110,8 @@ class BlindDataModule(pl.LightningDataModule):
             setup reads no image: each is verified when first read and a bad one follows
             ``on_bad_sample`` then (raised, or skipped and replaced by the next good one).
         val_size: at most this many held-out backgrounds in validation.
-        seed: seed of the cut-out subset and of the fixed validation overlays.
+        seed: seed of the cut-out subset, the training order and every overlay, natural-image
+            and augmentation draw.
         progress: show progress bars during setup.
     """
 
@@ -121,6 +127,7 @@ class BlindDataModule(pl.LightningDataModule):
         max_cutouts: int | None = 4096,
         background_sources: list[str] | None = None,
         batch_size: int = 16,
+        shuffle: bool = True,
         num_workers: int = 0,
         pin_memory: bool = False,
         persistent_workers: bool = False,
@@ -150,7 +157,7 @@ class BlindDataModule(pl.LightningDataModule):
         self.resize, self.pad_value = resize, pad_value
         self.cutout_size, self.max_cutouts = cutout_size, max_cutouts
         self.background_sources = background_sources
-        self.batch_size, self.num_workers = batch_size, num_workers
+        self.batch_size, self.num_workers, self.shuffle = batch_size, num_workers, shuffle
         self.pin_memory = pin_memory
         self.persistent_workers = persistent_workers and num_workers > 0
         self.natural_ratio = natural_ratio
@@ -168,6 +175,7 @@ class BlindDataModule(pl.LightningDataModule):
         self._device_banks: dict[tuple[str, str], CutoutBank] = {}
         self.bad = BadSampleLog(on_bad_sample)
         self._ready = False
+        self._resume: dict[str, int] | None = None
 
     # ------------------------------------------------------------------ setup
     def scan(self) -> None:
@@ -319,18 +327,27 @@ class BlindDataModule(pl.LightningDataModule):
         self._warn_new(new, "reading images")
 
     # ------------------------------------------------------------------ loaders
+    def _epoch(self) -> int:
+        return self.trainer.current_epoch if self.trainer is not None else 0
+
     def _loader(self, ds: CheckedDataset, train: bool) -> DataLoader[Any]:
         naturals = self.train_naturals if train else self.val_naturals
+        sampler = EpochSampler(len(ds), self.seed, self.shuffle, self._epoch) if train else None
+        if sampler is not None and self._resume is not None:
+            world = self.trainer.world_size if self.trainer is not None else 1
+            sampler.skip = self._resume["batches"] * self.batch_size * world
+            self._resume = None
         return DataLoader(
             ds,
             batch_size=self.batch_size,
-            shuffle=train,
+            sampler=sampler,
+            generator=torch.Generator().manual_seed(self.seed),  # not torch's global RNG
             drop_last=train and len(ds) > self.batch_size,
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             persistent_workers=self.persistent_workers,
             collate_fn=ReportingCollate(
-                NaturalCollate(naturals, self.natural_ratio, None if train else self.seed),
+                NaturalCollate(naturals, self.natural_ratio, self._seed("natural", train)),
                 {
                     k: v
                     for k, v in self._checked.items()
@@ -342,6 +359,17 @@ class BlindDataModule(pl.LightningDataModule):
     def train_dataloader(self) -> DataLoader[Any]:
         return self._loader(self.train_set, train=True)
 
+    def state_dict(self) -> dict[str, int]:
+        """Where the training epoch stands, so a resumed run skips the batches already seen."""
+        if self.trainer is None:
+            return {}
+        progress = self.trainer.fit_loop.epoch_loop.batch_progress.current
+        return {"epoch": self.trainer.current_epoch, "batches": progress.completed}
+
+    def load_state_dict(self, state_dict: dict[str, int]) -> None:
+        """Restore the position saved by :meth:`state_dict` (the next training loader skips)."""
+        self._resume = dict(state_dict) if state_dict else None
+
     def val_dataloader(self) -> Any:
         if len(self.val_set) == 0:
             return []
@@ -351,6 +379,10 @@ class BlindDataModule(pl.LightningDataModule):
         return self.val_dataloader()
 
     # ------------------------------------------------------------------ on the device
+    def _seed(self, what: str, train: bool) -> int:
+        """The seed of one kind of draw (overlay, natural, augment) of one split."""
+        return sample_seed(self.seed, what, "train" if train else "val") % 2**31
+
     def bank(self, split: str, device: torch.device) -> CutoutBank:
         """The ``train``/``val`` cut-out bank on ``device`` (moved once, then cached)."""
         key = (split, str(device))
@@ -365,9 +397,12 @@ class BlindDataModule(pl.LightningDataModule):
 
         Args:
             batch: ``{"image", "index"?, "natural"?, "natural_mask"?}`` as the loaders yield.
-            train: training (fresh randomness, augmentation) or evaluation (no augmentation;
-                a fixed seed per batch unless ``generator`` is given).
-            generator: draw the overlay from this generator.
+            train: training (the train bank, augmentation) or evaluation (the held-out bank,
+                no augmentation). The draws follow the samples' ``index`` (see
+                :mod:`blindkit.data.seeding`); without one, training draws from the overlay's
+                generator (or torch's RNG), evaluation from a fixed seed.
+            generator: draw the whole batch's overlay from this generator instead of each
+                sample's from its own seed.
 
         Returns:
             The :class:`BlindBatch` and the overlay's full output (boxes, parameters).
@@ -375,17 +410,24 @@ class BlindDataModule(pl.LightningDataModule):
         self._note_bad(batch.pop(BAD_SAMPLES, None))
         index: Tensor | None = batch.pop("index", None)
         image: Tensor = batch["image"]
+        first = int(index.reshape(-1)[0]) if index is not None and index.numel() else None
         if train and self.augmentation is not None:
-            image, _ = self.augmentation(image)
-            if "natural" in batch:
-                batch["natural"], batch["natural_mask"] = self.augmentation(
-                    batch["natural"], batch["natural_mask"]
-                )
-        if generator is None and not train:
-            first = int(index[0]) if index is not None and index.numel() else 0
-            generator = torch.Generator().manual_seed(self.seed * 7919 + first)
+            aug = None if first is None else sample_seed(self._seed("augment", True), first)
+            with torch_rng_seeded(aug, image.device):  # kornia draws from torch's RNG
+                image, _ = self.augmentation(image)
+                if "natural" in batch:
+                    batch["natural"], batch["natural_mask"] = self.augmentation(
+                        batch["natural"], batch["natural_mask"]
+                    )
         bank = self.bank("train" if train else "val", image.device)
-        out = self.overlay(image, bank.rgb, bank.mask, generator=generator)
+        params = None
+        if generator is None and index is not None:
+            seed = self._seed("overlay", train)
+            size = (int(image.shape[-2]), int(image.shape[-1]))
+            params = per_sample_params(self.overlay, index.tolist(), seed, len(bank), size)
+        elif generator is None and not train:
+            generator = torch.Generator().manual_seed(self.seed * 7919)
+        out = self.overlay(image, bank.rgb, bank.mask, generator=generator, params=params)
         batch["image"], batch["overlay"] = image, out.overlay
         batch["overlay_mask"] = out.mask if self.mask_mode == "binary" else out.soft_mask
         batch["boxes"] = out.boxes

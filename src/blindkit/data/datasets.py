@@ -99,9 +99,11 @@ class NaturalDataset(_SourceDataset):
 class NaturalCollate:
     """Collate backgrounds and add ``round(ratio * B)`` natural images to each batch.
 
-    Runs in the DataLoader worker. Training draws naturals from torch's RNG (seeded per worker
-    by the DataLoader); with ``fixed_seed`` the draw is a function of the batch's first index,
-    so validation batches are the same every epoch.
+    Runs in the DataLoader worker. With ``fixed_seed`` the draw is a function of the seed and
+    the batch's first index (which encodes the epoch in training, see
+    :class:`~blindkit.data.seeding.EpochSampler`): validation batches are the same every epoch
+    and a resumed run draws what the uninterrupted one did. Without it, the naturals come from
+    torch's RNG (seeded per worker by the DataLoader).
 
     Args:
         naturals: the natural images (``None`` or empty: no naturals).

@@ -49,8 +49,13 @@ class CheckedDataset(Dataset[dict[str, Any]]):
         return self.dataset.items
 
     def __getitem__(self, index: int) -> dict[str, Any]:
+        """Item ``index % len`` (samplers may encode the epoch as ``epoch * len + i``).
+
+        The item's ``index`` keeps the index asked for, the replacement of a skipped bad sample
+        included, so the draws seeded by it do not depend on which samples were bad.
+        """
         n = len(self.dataset)
-        i = index
+        i = index % n if n else index
         for _ in range(n):
             if i not in self.bad:
                 try:

@@ -364,6 +364,7 @@ class Overlay(nn.Module):
         cutouts: Tensor,
         cutout_masks: Tensor,
         generator: torch.Generator | None = None,
+        params: OverlayParams | None = None,
     ) -> OverlayOutput:
         """Composite random cut-outs into ``image``.
 
@@ -374,6 +375,8 @@ class Overlay(nn.Module):
             cutout_masks: ``(N, 1, h, w)`` their alpha masks (float or uint8).
             generator: draw from this generator instead of the module's (e.g. a fixed seed
                 per validation batch).
+            params: paste these parameters (one row per background, drawn by :meth:`sample`
+                for this bank and size) instead of drawing new ones.
 
         Returns:
             :class:`OverlayOutput` with x_c', binary and soft M, boxes and the parameters.
@@ -390,7 +393,9 @@ class Overlay(nn.Module):
             )
         b, _, h, w = image.shape
         dev, dt = image.device, image.dtype
-        p = self.sample(b, n, (h, w), generator)
+        p = params if params is not None else self.sample(b, n, (h, w), generator)
+        if p.index.shape != (b, self.k_max):
+            raise ValueError(f"params hold {tuple(p.index.shape)} slots, not ({b}, {self.k_max})")
         valid = p.index >= 0
         out = image.clone()
         soft_mask, mask = torch.zeros_like(image[:, :1]), torch.zeros_like(image[:, :1])

@@ -1,28 +1,44 @@
-"""Generated Siamese pairs: coloured shapes ("the class") pasted on smooth backgrounds.
+"""Generated data: coloured shapes ("the class") and smooth backgrounds, as a :class:`Source`.
 
-Used by the tests, the benchmarks and the quickstart on a fresh machine: no download, seeded,
-and cheap at 32-128 px. Each sample is a function of ``(seed, index, epoch)``, so every epoch
-draws fresh overlays (§III-B) while a run stays reproducible.
+:class:`ShapesSource` (``overlay_source`` ``shapes``) makes backgrounds Z_c, natural images
+Z_c' with their class masks, and shape cut-outs, each a function of ``(seed, key)``: no file,
+no download, cheap at 32-128 px. ``synthetic-shapes`` (:class:`SyntheticShapesDataModule`) is
+:class:`~blindkit.data.BlindDataModule` with that source, the one pair pipeline of real data:
+the tests, the benchmarks and ``recipes/experiments/tiny_blind.yaml`` run the production path.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Sequence
+from typing import Literal
 
-import lightning.pytorch as pl
 import torch
 from torch import Tensor
-from torch.utils.data import DataLoader, Dataset, Sampler
 
 from blindkit.batch import BlindBatch
+from blindkit.data.class_sets import ClassSet
+from blindkit.data.datamodule import BlindDataModule
+from blindkit.data.errors import DataError
+from blindkit.data.overlay import Overlay
+from blindkit.data.seeding import sample_seed
+from blindkit.data.source import (
+    BadSampleLog,
+    HeldOutSplit,
+    ImageRef,
+    ObjectRef,
+    Source,
+    SourceIndex,
+    crop_to_mask,
+)
 from blindkit.registry import register
 
 __all__ = [
-    "EpochSampler",
-    "SyntheticShapes",
+    "ShapesSource",
     "SyntheticShapesDataModule",
     "random_shapes",
+    "shape_cutout",
+    "shape_pairs",
     "smooth_background",
 ]
 
@@ -82,108 +98,160 @@ def random_shapes(
     return colour, mask
 
 
-class EpochSampler(Sampler[int]):
-    """Indices ``epoch * length + i`` in an order seeded by ``(seed, epoch)``.
+def shape_cutout(size: int, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+    """One saturated ellipse or rectangle filling a ``size`` canvas: colour and mask.
 
-    The dataset splits the index back into epoch and item, so every epoch draws new overlays,
-    and a resumed run sees exactly the order an uninterrupted one would, whatever the global
-    RNG did meanwhile.
+    Its longer side spans the canvas, the shorter 35-100 % of it (wide or tall); the colour is
+    a :data:`PALETTE` entry with a little jitter, as :func:`random_shapes` draws them.
+    """
+    g = generator
+    aspect = float(torch.rand((), generator=g)) * 0.65 + 0.35
+    tall, is_rect = bool(torch.rand((), generator=g) < 0.5), bool(torch.rand((), generator=g) < 0.5)
+    pick = int(torch.randint(0, len(PALETTE), (), generator=g))
+    jitter = 0.05 * (torch.rand(3, generator=g) - 0.5)
+    c, r = (size - 1) / 2, size / 2
+    rx, ry = (r * aspect, r) if tall else (r, r * aspect)
+    yy, xx = torch.meshgrid(torch.arange(size).float(), torch.arange(size).float(), indexing="ij")
+    dx, dy = (xx - c) / rx, (yy - c) / ry
+    inside = (dx.abs() <= 1) & (dy.abs() <= 1) if is_rect else dx**2 + dy**2 <= 1
+    mask = inside.float().unsqueeze(0)
+    colour = (PALETTE[pick] + jitter).clamp(0, 1).view(3, 1, 1) * mask
+    return colour, mask
+
+
+class _HeldOutKeys(HeldOutSplit):
+    """The held-out split of :class:`ShapesSource`: the keys of its ``val`` part."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(fraction=0.0)
+        self.prefix = f"{name}/val/"
+
+    def __repr__(self) -> str:
+        return f"_HeldOutKeys(prefix={self.prefix!r})"
+
+    def __call__(self, key: str) -> bool:
+        return key.startswith(self.prefix)
+
+
+@register("overlay_source", "shapes")
+class ShapesSource(Source):
+    """Generated backgrounds, natural images and shape cut-outs (no files).
+
+    Every item is a function of ``(seed, key)``. Keys are ``{name}/{train|val}/{kind}/{i}``, so
+    a held-out split that holds out the ``val`` keys (:meth:`held_out`) gives the two splits
+    exact sizes and disjoint backgrounds and shapes.
 
     Args:
-        length: items per epoch.
-        seed: base seed of the order.
-        shuffle: shuffle within each epoch.
-        epoch_source: where to read the epoch at each ``iter`` (the trainer's
-            ``current_epoch``); without one, the last :meth:`set_epoch` value is used.
-            Lightning's own ``set_epoch`` argument is off by one after a resume on an epoch
-            boundary, so the datamodule passes the trainer's epoch instead.
+        backgrounds: training backgrounds Z_c (smooth colour gradients and waves).
+        held_out_backgrounds: held-out backgrounds.
+        objects: training shape cut-outs.
+        held_out_objects: held-out shape cut-outs.
+        natural: also make one natural image (a background with 1-2 shapes, and their mask)
+            per background.
+        size: side of the images and of the cut-out canvases.
+        class_name: the shapes' class; the datamodule's class set must name it.
+        seed: seed of the whole set.
+        name: label for messages and keys.
     """
 
     def __init__(
         self,
-        length: int,
+        backgrounds: int = 512,
+        held_out_backgrounds: int = 64,
+        objects: int = 256,
+        held_out_objects: int = 64,
+        natural: bool = False,
+        size: int = 64,
+        class_name: str = "shape",
         seed: int = 0,
-        shuffle: bool = True,
-        epoch_source: Callable[[], int] | None = None,
+        name: str = "shapes",
     ) -> None:
-        self.length, self.seed, self.shuffle = length, seed, shuffle
-        self.epoch_source = epoch_source
-        self.epoch = 0
-        self.skip = 0  # indices to skip once, when resuming mid-epoch
-
-    def set_epoch(self, epoch: int) -> None:
-        """Select the epoch whose order and samples to yield (without ``epoch_source``)."""
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.length
-
-    def __iter__(self) -> Iterator[int]:
-        if self.epoch_source is not None:
-            self.epoch = self.epoch_source()
-        if self.shuffle:
-            g = torch.Generator().manual_seed(self.seed * 7_919 + self.epoch)
-            order = torch.randperm(self.length, generator=g)
-        else:
-            order = torch.arange(self.length)
-        skip, self.skip = self.skip, 0
-        yield from (self.epoch * self.length + order[skip:]).tolist()
-
-
-class SyntheticShapes(Dataset[BlindBatch]):
-    """``length`` Siamese samples drawn afresh for each epoch.
-
-    Index ``i`` in ``[0, length)`` is item ``i`` of :attr:`epoch`; larger indices (from
-    :class:`EpochSampler`) encode the epoch as ``i // length``.
-
-    Args:
-        length: samples per epoch.
-        size: image side in pixels.
-        seed: base seed.
-        natural: also return a natural image with the class (and its mask) per sample.
-    """
-
-    def __init__(self, length: int = 256, size: int = 64, seed: int = 0, natural: bool = False):
-        self.length, self.size, self.seed, self.natural = length, size, seed, natural
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        """Draw new overlays: sample ``i`` of epoch ``e`` is a function of (seed, i, e)."""
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.length
-
-    def __getitem__(self, index: int) -> BlindBatch:
-        epoch, index = divmod(index, self.length) if index >= self.length else (self.epoch, index)
-        g = torch.Generator().manual_seed(self.seed * 1_000_003 + epoch * 7919 + index)
-        bg = smooth_background(2 if self.natural else 1, self.size, g)
-        col, mask = random_shapes(2 if self.natural else 1, self.size, g)
-        x_c = bg[0]
-        out: BlindBatch = {
-            "image": x_c,
-            "overlay": x_c * (1 - mask[0]) + col[0] * mask[0],
-            "overlay_mask": mask[0],
+        super().__init__(name)
+        counts = (backgrounds, held_out_backgrounds, objects, held_out_objects)
+        if min(counts) < 0 or objects < 1 or size < 8:
+            raise ValueError(f"need counts >= 0, objects >= 1 and size >= 8, got {counts}, {size}")
+        self.counts = {
+            "train": (backgrounds, objects),
+            "val": (held_out_backgrounds, held_out_objects),
         }
-        if self.natural:
-            out["natural"] = bg[1] * (1 - mask[1]) + col[1] * mask[1]
-            out["natural_mask"] = mask[1]
-        return out
+        self.natural, self.size = natural, size
+        self.class_name, self.seed = class_name, seed
+
+    def held_out(self) -> HeldOutSplit:
+        """The split that holds out exactly this source's ``val`` items."""
+        return _HeldOutKeys(self.name)
+
+    def list_categories(self) -> list[str]:
+        """The one class this source makes (``class_name``)."""
+        return [self.class_name]
+
+    def _ref(self, split: str, kind: str, i: int) -> ImageRef:
+        key = f"{self.name}/{split}/{kind}/{i:06d}"
+        return ImageRef(key, f"{self.name}:{key}", key, (self.size, self.size))
+
+    def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
+        if class_set is None:
+            raise DataError(f"{self.name}: ShapesSource needs a class set")
+        class_set.resolve({0: self.class_name}, source=self.name, strict=False)
+        index = SourceIndex(classes=[self.class_name], categories=[self.class_name])
+        for split, (n_bg, n_obj) in self.counts.items():
+            index.backgrounds += [self._ref(split, "background", i) for i in range(n_bg)]
+            if self.natural:
+                index.naturals += [self._ref(split, "natural", i) for i in range(n_bg)]
+            for i in range(n_obj):
+                index.objects.append(
+                    ObjectRef(self._ref(split, "object", i), str(i), self.class_name)
+                )
+        return index
+
+    def _generator(self, ref: ImageRef) -> torch.Generator:
+        return torch.Generator().manual_seed(sample_seed(self.seed, ref.key))
+
+    def load_natural(self, ref: ImageRef) -> tuple[Tensor, Tensor]:
+        g = self._generator(ref)
+        bg = smooth_background(1, self.size, g)[0]
+        colour, mask = random_shapes(1, self.size, g)
+        return bg * (1 - mask[0]) + colour[0] * mask[0], mask[0]
+
+    def load_image(self, ref: ImageRef) -> Tensor:
+        if "/natural/" in ref.key:
+            return self.load_natural(ref)[0]
+        if "/object/" in ref.key:
+            return shape_cutout(self.size, self._generator(ref))[0]
+        return smooth_background(1, self.size, self._generator(ref))[0]
+
+    def load_class_mask(self, ref: ImageRef, size: tuple[int, int]) -> Tensor:
+        if "/natural/" not in ref.key:
+            return torch.zeros(1, *size)
+        return self.load_natural(ref)[1]
+
+    def load_objects(
+        self, ref: ImageRef, objects: Sequence[ObjectRef]
+    ) -> list[tuple[Tensor, Tensor]]:
+        rgb, mask = shape_cutout(self.size, self._generator(ref))
+        return [crop_to_mask(rgb, mask, f"{self.name}: shape {ref.key}")] * len(objects)
 
 
 @register("datamodule", "synthetic-shapes")
-class SyntheticShapesDataModule(pl.LightningDataModule):
-    """Generated shape pairs, the default data of tests and the offline quickstart.
+class SyntheticShapesDataModule(BlindDataModule):
+    """:class:`~blindkit.data.BlindDataModule` on generated shapes: the tests' and quickstart's data.
+
+    A preset, not a second pipeline: a :class:`ShapesSource`, a class set naming its class, an
+    :class:`~blindkit.data.Overlay` that pastes 1-2 shapes of 16-46 % of the image side into
+    its central 60 %, no augmentation, and a held-out split of exactly ``val_length``.
 
     Args:
         size: image side (divisible by 8).
-        train_length: training samples per epoch.
-        val_length: validation samples (fixed: the same every epoch).
+        train_length: training backgrounds (samples per epoch).
+        val_length: held-out backgrounds (the same pairs every epoch).
         batch_size: batch size.
-        natural: add natural images with the class to each batch.
+        natural: add as many natural images (shapes in the scene, with their mask) as
+            backgrounds to each batch.
         num_workers: DataLoader workers.
-        seed: base seed; validation uses ``seed + 1``.
+        seed: seed of the generated images and of every draw.
         shuffle: shuffle the training set.
+        objects: shape cut-outs in the training bank (a quarter as many held out).
+        mask_mode: ``binary`` or ``soft`` M (see :class:`~blindkit.data.BlindDataModule`).
     """
 
     def __init__(
@@ -196,54 +264,41 @@ class SyntheticShapesDataModule(pl.LightningDataModule):
         num_workers: int = 0,
         seed: int = 0,
         shuffle: bool = True,
+        objects: int = 256,
+        mask_mode: Literal["binary", "soft"] = "binary",
     ) -> None:
-        super().__init__()
         if size % 8:
             raise ValueError(f"size must be divisible by 8, got {size}")
-        self.size, self.batch_size, self.num_workers = size, batch_size, num_workers
-        self.shuffle = shuffle
-        self._resume: dict[str, int] | None = None
-        self.train_set = SyntheticShapes(train_length, size, seed, natural)
-        self.val_set = SyntheticShapes(val_length, size, seed + 1, natural)
-
-    def _epoch(self) -> int:
-        return self.trainer.current_epoch if self.trainer is not None else 0
-
-    def _loader(self, ds: SyntheticShapes, shuffle: bool) -> DataLoader[BlindBatch]:
-        return DataLoader(
-            ds,
-            batch_size=self.batch_size,
-            sampler=EpochSampler(len(ds), ds.seed, shuffle, self._epoch),
-            num_workers=self.num_workers,
-            persistent_workers=self.num_workers > 0,
-            generator=torch.Generator().manual_seed(ds.seed),
+        source = ShapesSource(
+            train_length, val_length, objects, max(1, objects // 4), natural, size, seed=seed
+        )
+        super().__init__(
+            [source],
+            ClassSet(names=[source.class_name], name="shapes"),
+            overlay=Overlay(k_min=1, k_max=2, scale=(0.16, 0.46), rotation=0.0, translate=0.6),
+            image_size=size,
+            resize="resize",
+            cutout_size=size,
+            max_cutouts=None,
+            batch_size=batch_size,
+            shuffle=shuffle,
+            num_workers=num_workers,
+            persistent_workers=num_workers > 0,
+            natural_ratio=1.0 if natural else 0.0,
+            held_out=source.held_out(),
+            augment=False,
+            mask_mode=mask_mode,
+            val_size=None,
+            seed=seed,
         )
 
-    def train_dataloader(self) -> DataLoader[BlindBatch]:
-        loader = self._loader(self.train_set, shuffle=self.shuffle)
-        if self._resume is not None:
-            world = self.trainer.world_size if self.trainer is not None else 1
-            skip = self._resume["batches"] * self.batch_size * world
-            loader.sampler.skip = skip  # type: ignore[attr-defined]
-            self._resume = None
-        return loader
 
-    def state_dict(self) -> dict[str, int]:
-        """Where the training epoch stands, so a resumed run skips the batches already seen."""
-        if self.trainer is None:
-            return {}
-        progress = self.trainer.fit_loop.epoch_loop.batch_progress.current
-        return {"epoch": self.trainer.current_epoch, "batches": progress.completed}
+def shape_pairs(n: int, size: int = 32, seed: int = 0, natural: bool = False) -> BlindBatch:
+    """``n`` held-out Siamese pairs of :class:`SyntheticShapesDataModule`, as one batch.
 
-    def load_state_dict(self, state_dict: dict[str, int]) -> None:
-        """Restore the position saved by :meth:`state_dict`."""
-        self._resume = dict(state_dict) if state_dict else None
-
-    def val_dataloader(self) -> DataLoader[BlindBatch]:
-        return self._loader(self.val_set, shuffle=False)
-
-    def test_dataloader(self) -> DataLoader[BlindBatch]:
-        return self._loader(self.val_set, shuffle=False)
-
-    def predict_dataloader(self) -> DataLoader[BlindBatch]:
-        return self._loader(self.val_set, shuffle=False)
+    The pairs validation sees (the production path: the loader, then
+    :meth:`~blindkit.data.BlindDataModule.compose`), for tests and examples that need a batch.
+    """
+    dm = SyntheticShapesDataModule(size, 1, n, n, natural, seed=seed)
+    dm.setup("validate")
+    return dm.compose(next(iter(dm.val_dataloader())), train=False)[0]

@@ -49,6 +49,9 @@ class BlindTask(VQTaskBase):
     * L_l (eq. 5) between the latents of x_c' and x_c;
     * L_o (eq. 6) between x_c and D(e_c') inside M.
 
+    M is the batch's ``overlay_mask`` as it comes: whether it is binary or the soft compositing
+    weight is decided once, by the data (``BlindDataModule(mask_mode=...)``).
+
     Args:
         net: the shared network (default sizes when ``None``).
         gamma_q: weight of L_q in eq. (4).
@@ -97,8 +100,6 @@ class BlindTask(VQTaskBase):
         codebook_update_from: which samples feed the EMA codebooks: ``"clean"`` (x_c
             only; the default, so no code is ever pulled towards the class), ``"clean+natural"``,
             or ``"all"`` (the overlaid arm too).
-        mask_mode: ``"soft"`` uses the mask as given (feathered edges weigh partially);
-            ``"binary"`` thresholds it at 0.5. Default ``"soft"``.
         optimizer: optimiser factory (Adam 3e-4).
         scheduler: optional LR scheduler factory.
         gradient_clip_norm: gradient-norm clipping (1.0) unless the Trainer sets its own.
@@ -121,7 +122,6 @@ class BlindTask(VQTaskBase):
         latent_target: Literal["detach", "joint"] = "detach",
         latent_space: Literal["quantized", "pre", "both"] = "quantized",
         codebook_update_from: Literal["clean", "clean+natural", "all"] = "clean",
-        mask_mode: Literal["soft", "binary"] = "soft",
         optimizer: OptimizerCallable = default_optimizer,
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
@@ -155,14 +155,11 @@ class BlindTask(VQTaskBase):
         self.overlay_area = overlay_area
         self.omega_warmup, self.omega_ramp = omega_warmup, omega_ramp
         self.latent_target, self.latent_space = latent_target, latent_space
-        self.codebook_update_from, self.mask_mode = codebook_update_from, mask_mode
+        self.codebook_update_from = codebook_update_from
         self._validated = False
         self._omega_eff = omega
         self._grad_norms: tuple[float, float] | None = None
         self.monitor = CollapseMonitor()
-
-    def _mask(self, m: Tensor) -> Tensor:
-        return (m > 0.5).to(m.dtype) if self.mask_mode == "binary" else m
 
     def _update_mask(self, b: int, n_nat: int, device: torch.device) -> Tensor:
         clean = torch.ones(b, dtype=torch.bool, device=device)
@@ -251,7 +248,8 @@ class BlindTask(VQTaskBase):
         if not self._validated:
             validate_blind_batch(batch)
             self._validated = True
-        x_c, x_o, m = batch["image"], batch["overlay"], self._mask(batch["overlay_mask"])
+        # M as the data made it: binary or soft is the datamodule's one decision (mask_mode).
+        x_c, x_o, m = batch["image"], batch["overlay"], batch["overlay_mask"]
         b = x_c.shape[0]
         parts = [x_c, x_o]
         nat = batch.get("natural")
@@ -263,7 +261,7 @@ class BlindTask(VQTaskBase):
         r_o = recon[b : 2 * b]
         # L_r over every reconstructed sample, masks zero for x_c: one area-normalised term.
         # (Summed per arm, so x_c's all-zero mask is never built: issue 11, perf only.)
-        rest = m if nat is None else torch.cat([m, self._mask(batch["natural_mask"])])
+        rest = m if nat is None else torch.cat([m, batch["natural_mask"]])
         l_r = clean_first_reconstruction_loss(x, recon, b, rest)
         l_q = quantization_loss(enc)
         l_vq = vq_loss(l_r, l_q, self.gamma_q)
