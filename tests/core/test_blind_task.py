@@ -84,3 +84,43 @@ def test_non_finite_loss_names_step_and_term(tiny_net_kwargs):
     }
     with pytest.raises(NonFiniteLossError, match=r"step 0 .*'loss_o'"):
         task.check_finite(terms)
+
+
+def test_the_mask_mode_is_decided_once_by_the_data(tiny_net_kwargs):
+    """BlindDataModule(mask_mode) alone chooses binary or soft M; the task uses M as it comes."""
+    import inspect
+
+    from blindkit.data import BlindDataModule, SyntheticShapesDataModule
+
+    assert "mask_mode" not in inspect.signature(BlindTask).parameters
+    assert "mask_mode" in inspect.signature(BlindDataModule).parameters
+
+    def pairs(mode):
+        dm = SyntheticShapesDataModule(size=32, train_length=1, val_length=4, batch_size=4,
+                                       mask_mode=mode)
+        dm.setup("validate")
+        return dm.compose(next(iter(dm.val_dataloader())), train=False)[0]
+
+    binary, soft = pairs("binary"), pairs("soft")
+    assert torch.equal(binary["overlay"], soft["overlay"])  # the same pairs, two masks
+    assert set(binary["overlay_mask"].unique().tolist()) == {0.0, 1.0}
+    fractional = (soft["overlay_mask"] > 0) & (soft["overlay_mask"] < 1)
+    assert fractional.any()
+    torch.manual_seed(0)
+    task = BlindTask(VQVAE2(**tiny_net_kwargs)).eval()
+    with torch.no_grad():
+        l_b = task.compute_losses(binary, update=False)[0]
+        l_s = task.compute_losses(soft, update=False)[0]
+        thresholded = dict(soft, overlay_mask=(soft["overlay_mask"] > 0.5).float())
+        l_t = task.compute_losses(thresholded, update=False)[0]
+    # the soft weights reach L_o as they are: not re-thresholded, not made binary
+    assert l_s.overlay_recon != l_b.overlay_recon and l_s.overlay_recon != l_t.overlay_recon
+
+
+def test_a_recipe_cannot_choose_the_mask_mode_on_the_task(tmp_path, capsys):
+    from blindkit.cli import main
+
+    code = main(["fit", "--config", "tiny_blind", "--model.init_args.mask_mode", "binary",
+                 "--trainer.default_root_dir", str(tmp_path)])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert code == 2 and len(err) == 1 and "mask_mode" in err[0], err

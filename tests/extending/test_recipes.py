@@ -115,7 +115,9 @@ class Tinifier:
 
     def data(self, node: dict[str, Any]) -> None:
         a = node.setdefault("init_args", {})
-        if _sub(node, "blindkit.data.datamodule.BlindDataModule"):
+        if _sub(node, "blindkit.data.synthetic.SyntheticShapesDataModule"):  # a preset: first
+            a.update(size=32, train_length=8, val_length=4, batch_size=4, num_workers=0)
+        elif _sub(node, "blindkit.data.datamodule.BlindDataModule"):
             names = self.class_names(a["class_set"])
             for src in a["sources"]:
                 self.source(src, names)
@@ -129,8 +131,6 @@ class Tinifier:
                 max_cutouts=32,
                 progress=False,
             )
-        elif _sub(node, "blindkit.data.synthetic.SyntheticShapesDataModule"):
-            a.update(size=32, train_length=8, val_length=4, batch_size=4, num_workers=0)
         elif _sub(node, "blindkit.downstream.data.PoseDataModule") or _sub(
             node, "blindkit_placerec.PlaceDataModule"
         ):
