@@ -88,7 +88,10 @@ def test_validation_overlays_are_fixed(coco_dir: Path) -> None:
     assert all(torch.equal(a, b) for a, b in zip(first, again, strict=True))
     b = next(iter(dm.train_dataloader()))
     t1, t2 = dm.compose(dict(b), train=True)[0], dm.compose(dict(b), train=True)[0]
-    assert not torch.equal(t1["overlay_mask"], t2["overlay_mask"])  # fresh every step
+    assert torch.equal(t1["overlay_mask"], t2["overlay_mask"])  # a function of (seed, index)...
+    later = dict(b, index=b["index"] + len(dm.train_set))  # ...the same images an epoch later
+    t3 = dm.compose(later, train=True)[0]
+    assert not torch.equal(t1["overlay_mask"], t3["overlay_mask"])  # fresh every epoch
 
 
 def test_fit_size_letterbox_and_resize() -> None:

@@ -246,10 +246,22 @@ class Overlay(nn.Module):
     ) -> OverlayParams:
         """Draw the parameters of one call for ``b`` backgrounds of ``size`` = (H, W)."""
         g = generator if generator is not None else self.generator
-        kk, (h, w) = self.k_max, size
+        return self.params_from(*self.draw(b, n_bank, g), size)
+
+    def draw(
+        self, b: int, n_bank: int, generator: torch.Generator | None
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The raw draw of :meth:`sample`: uniforms ``(b, K, 10)``, counts ``(b,)``, bank indices."""
+        kk, g = self.k_max, generator
         u = torch.rand(b, kk, 10, generator=g, dtype=torch.float64)
         k = torch.randint(self.k_min, self.k_max + 1, (b,), generator=g)
-        index = torch.randint(0, n_bank, (b, kk), generator=g)
+        return u, k, torch.randint(0, n_bank, (b, kk), generator=g)
+
+    def params_from(
+        self, u: Tensor, k: Tensor, index: Tensor, size: tuple[int, int]
+    ) -> OverlayParams:
+        """The parameters of a raw draw (:meth:`draw`) for backgrounds of ``size`` = (H, W)."""
+        kk, (h, w) = self.k_max, size
         index = torch.where(torch.arange(kk).unsqueeze(0) < k.unsqueeze(1), index, -1)
         lo, hi = self.scale
         scale = lo + (hi - lo) * u[..., 0]

@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import fields
 
 import torch
 from torch.utils.data import Sampler
@@ -49,12 +48,10 @@ def per_sample_params(
         size: ``(H, W)`` of the backgrounds.
     """
     draws = [
-        overlay.sample(1, n_bank, size, torch.Generator().manual_seed(sample_seed(seed, i)))
-        for i in index
+        overlay.draw(1, n_bank, torch.Generator().manual_seed(sample_seed(seed, i))) for i in index
     ]
-    return OverlayParams(
-        *(torch.cat([getattr(d, f.name) for d in draws]) for f in fields(OverlayParams))
-    )
+    u, k, picks = (torch.cat(parts) for parts in zip(*draws, strict=True))
+    return overlay.params_from(u, k, picks, size)
 
 
 @contextmanager
