@@ -82,7 +82,7 @@ def test_coco_recipes_on_coco128(name: str, coco128_root: Path, monkeypatch) -> 
 
 # --------------------------------------------------------------- registry smoke test
 def _factories(coco_dir: Path, mask_dir: Path, cutout_dir: Path, image_dir: Path) -> dict[str, Any]:
-    from blindkit.data import CocoInstances, CutoutFolder, ImageFolder, MaskFolder
+    from blindkit.data import CocoInstances, CutoutFolder, ImageFolder, MaskFolder, ShapesSource
 
     return {
         "coco": (
@@ -95,6 +95,7 @@ def _factories(coco_dir: Path, mask_dir: Path, cutout_dir: Path, image_dir: Path
         ),
         "cutout-folder": (lambda: CutoutFolder(str(cutout_dir)), ClassSet(names=["car"])),
         "image-folder": (lambda: ImageFolder(str(image_dir)), None),
+        "shapes": (lambda: ShapesSource(4, 2, 4, 2, size=32), ClassSet(names=["shape"])),
     }
 
 
