@@ -267,10 +267,22 @@ class Overlay(nn.Module):
     ) -> OverlayParams:
         """Draw the parameters of one call for ``b`` backgrounds of ``size`` = (H, W)."""
         g = generator if generator is not None else self.generator
-        kk, (h, w) = self.k_max, size
+        return self.params_from(*self.draw(b, n_bank, g), size)
+
+    def draw(
+        self, b: int, n_bank: int, generator: torch.Generator | None
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The raw draw of :meth:`sample`: uniforms ``(b, K, 10)``, counts ``(b,)``, bank indices."""
+        kk, g = self.k_max, generator
         u = torch.rand(b, kk, 10, generator=g, dtype=torch.float64)
         k = torch.randint(self.k_min, self.k_max + 1, (b,), generator=g)
-        index = torch.randint(0, n_bank, (b, kk), generator=g)
+        return u, k, torch.randint(0, n_bank, (b, kk), generator=g)
+
+    def params_from(
+        self, u: Tensor, k: Tensor, index: Tensor, size: tuple[int, int]
+    ) -> OverlayParams:
+        """The parameters of a raw draw (:meth:`draw`) for backgrounds of ``size`` = (H, W)."""
+        kk, (h, w) = self.k_max, size
         index = torch.where(torch.arange(kk).unsqueeze(0) < k.unsqueeze(1), index, -1)
         lo, hi = self.scale
         scale = lo + (hi - lo) * u[..., 0]
@@ -385,6 +397,7 @@ class Overlay(nn.Module):
         cutouts: Tensor,
         cutout_masks: Tensor,
         generator: torch.Generator | None = None,
+        params: OverlayParams | None = None,
     ) -> OverlayOutput:
         """Composite random cut-outs into ``image``.
 
@@ -395,6 +408,8 @@ class Overlay(nn.Module):
             cutout_masks: ``(N, 1, h, w)`` their alpha masks (float or uint8).
             generator: draw from this generator instead of the module's (e.g. a fixed seed
                 per validation batch).
+            params: paste these parameters (one row per background, drawn by :meth:`sample`
+                for this bank and size) instead of drawing new ones.
 
         Returns:
             :class:`OverlayOutput` with x_c', binary and soft M, boxes and the parameters.
@@ -411,7 +426,9 @@ class Overlay(nn.Module):
             )
         b, _, h, w = image.shape
         dev, dt = image.device, image.dtype
-        p = self.sample(b, n, (h, w), generator)
+        p = params if params is not None else self.sample(b, n, (h, w), generator)
+        if p.index.shape != (b, self.k_max):
+            raise ValueError(f"params hold {tuple(p.index.shape)} slots, not ({b}, {self.k_max})")
         valid = p.index >= 0
         out = image.clone()
         soft_mask, mask = torch.zeros_like(image[:, :1]), torch.zeros_like(image[:, :1])
