@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from blindkit.data import SyntheticShapes
+from blindkit.data import shape_pairs
 from blindkit.models import VQVAE2
 from blindkit.tasks import BlindTask
 from blindkit.tasks.collapse import latent_shift_ratio
@@ -18,11 +18,11 @@ from blindkit.tasks.collapse import latent_shift_ratio
 def _batches() -> list[dict[str, torch.Tensor]]:
     """Uneven batches of 32 px pairs; the second is one image with an empty mask, and one
     image of the third has an empty mask too (a mean of batch means would weigh it)."""
-    ds = SyntheticShapes(8, 32, seed=5)
-    items = [ds[i] for i in range(8)]
+    pairs = shape_pairs(8, 32, seed=5)
+    keys = ("image", "overlay", "overlay_mask")
     out = []
     for lo, hi in ((0, 3), (3, 4), (4, 8)):
-        out.append({k: torch.stack([it[k] for it in items[lo:hi]]) for k in items[0]})
+        out.append({k: pairs[k][lo:hi].clone() for k in keys})
     out[1]["overlay_mask"].zero_()
     out[1]["overlay"] = out[1]["image"].clone()
     out[2]["overlay_mask"][1].zero_()
