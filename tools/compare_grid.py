@@ -20,10 +20,9 @@ import cv2
 import torch
 
 from blindkit.checkpoint import load_vqvae
-from blindkit.data.io import to_uint8
 from blindkit.data.overlay_set import OverlaySet
 from blindkit.evaluation.metrics import psnr_from_mse
-from blindkit.tasks.base import make_grid
+from blindkit.images import make_grid, to_uint8, write_uint8
 
 
 def main() -> None:
@@ -51,7 +50,7 @@ def main() -> None:
     rows = [t for i in range(len(items)) for t in (x[i], xo[i], recs[0][i], recs[1][i])]
     grid = to_uint8(make_grid(torch.stack(rows), 4))
     grid = cv2.resize(grid, None, fx=args.scale, fy=args.scale, interpolation=cv2.INTER_NEAREST)
-    cv2.imwrite(args.out, grid)
+    write_uint8(args.out, grid)
     print(
         json.dumps(
             {

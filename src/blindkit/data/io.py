@@ -1,6 +1,7 @@
-"""Image files to tensors and back (OpenCV; no PIL needed).
+"""Image files to tensors (OpenCV; no PIL needed).
 
-Mask files are read by :mod:`blindkit.data.masks`, on top of :func:`decode_raw`.
+Mask files are read by :mod:`blindkit.data.masks`, on top of :func:`decode_raw`. Writing
+(:func:`write_png`, :func:`to_uint8`) lives in :mod:`blindkit.images`; the names stay here too.
 
 Every reader returns float tensors in ``[0, 1]``: images ``(3, H, W)`` RGB.
 Grayscale images are repeated to three channels, RGBA images are split into RGB and alpha,
@@ -18,6 +19,7 @@ import torch
 from torch import Tensor
 
 from blindkit.data.errors import BadImageError
+from blindkit.images import to_uint8, write_png
 
 __all__ = ["IMAGE_SUFFIXES", "decode_raw", "read_image", "read_rgba", "to_uint8", "write_png"]
 
@@ -102,27 +104,3 @@ def read_rgba(path: str | os.PathLike[str]) -> tuple[Tensor, Tensor | None]:
     rgb, alpha = _channels(_decode(path, BadImageError), path)
     a = None if alpha is None else torch.from_numpy(np.ascontiguousarray(alpha))[None]
     return _chw(rgb), a
-
-
-def to_uint8(x: Tensor) -> np.ndarray:
-    """``(C, H, W)`` float in ``[0, 1]`` to ``(H, W, C)`` uint8 in OpenCV's channel order."""
-    arr = (x.detach().float().clamp(0, 1).cpu() * 255.0).round().to(torch.uint8).numpy()
-    arr = arr.transpose(1, 2, 0)
-    if arr.shape[2] == 3:
-        arr = arr[:, :, ::-1]
-    elif arr.shape[2] == 4:
-        arr = arr[:, :, [2, 1, 0, 3]]
-    return np.ascontiguousarray(arr)
-
-
-def write_png(path: str | os.PathLike[str], x: Tensor) -> Path:
-    """Write ``(C, H, W)`` float in ``[0, 1]`` (C in 1, 3, 4) as an 8-bit PNG; returns the path."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    if x.ndim != 3 or x.shape[0] not in (1, 3, 4):
-        raise ValueError(
-            f"write_png({p}): expected (C, H, W) with C in 1, 3, 4, got {tuple(x.shape)}"
-        )
-    if not cv2.imwrite(str(p), to_uint8(x)):
-        raise OSError(f"cannot write {p}")
-    return p

@@ -9,6 +9,8 @@ import cv2
 import numpy as np
 from torch import Tensor
 
+from blindkit.images import write_uint8
+
 __all__ = ["plot_trajectories"]
 
 _COLOURS = ((214, 39, 40), (31, 119, 180), (44, 160, 44), (148, 103, 189), (255, 127, 14))
@@ -62,8 +64,4 @@ def plot_trajectories(
         img, "truth", (size - 70, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
     )
     cv2.line(img, (size - 110, 36), (size - 78, 36), (0, 0, 0), 2)
-    file = Path(path)
-    file.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(file), img):
-        raise OSError(f"could not write {file}")
-    return file
+    return write_uint8(path, img)

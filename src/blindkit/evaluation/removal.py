@@ -33,6 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from blindkit import images as image_files
 from blindkit.data import io as data_io
 from blindkit.data.errors import DataError
 from blindkit.errors import BlindkitError
@@ -183,11 +184,9 @@ def write_uint8(path: str | Path, pixels: np.ndarray) -> Path:
         RemovalError: the file cannot be written.
     """
     try:
-        if not cv2.imwrite(str(path), pixels):
-            raise OSError("OpenCV could not write it")
+        return image_files.write_uint8(path, pixels)
     except (cv2.error, OSError) as exc:
         raise RemovalError(f"could not write {path}: {exc}") from None
-    return Path(path)
 
 
 def collect_images(inputs: Iterable[str | Path]) -> list[Path]:

@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from blindkit.tasks.base import make_grid, save_image_grid
+from blindkit.images import make_grid, write_png
 
 __all__ = ["GRID_COLUMNS", "render_report", "save_class_grid", "write_report"]
 
@@ -53,7 +53,7 @@ def save_class_grid(columns: Sequence[Tensor], path: str | Path, min_tile: int =
     scale = max(1, -(-min_tile // tiles.shape[-1]))
     if scale > 1:
         tiles = F.interpolate(tiles, scale_factor=scale, mode="nearest")
-    return save_image_grid(make_grid(tiles.clamp(0, 1), nrow=len(columns)), path)
+    return write_png(path, make_grid(tiles.clamp(0, 1), nrow=len(columns)))
 
 
 def _fmt(v: float | None, digits: int = 3) -> str:

@@ -16,9 +16,13 @@ from torch import Tensor
 
 from blindkit.checkpoint import NET_CONFIG_KEY, TRAIN_SIZE_KEY
 from blindkit.errors import BlindkitError
+from blindkit.images import make_grid, write_png
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 
-__all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "save_image_grid"]
+__all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "make_grid", "save_image_grid"]
+
+#: The old name of :func:`blindkit.images.write_png` (grids are written by that one function).
+save_image_grid = write_png
 
 
 class NonFiniteLossError(BlindkitError, FloatingPointError):
@@ -185,32 +189,4 @@ class VQTaskBase(pl.LightningModule):
         elif logger is not None and hasattr(logger, "log_image"):
             logger.log_image(key=name, images=[grid])
         elif logger is not None and logger.log_dir is not None:
-            save_image_grid(
-                grid, Path(logger.log_dir) / "images" / f"{name}_{self.global_step:07d}.png"
-            )
-
-
-def make_grid(images: Tensor, nrow: int, pad: int = 2) -> Tensor:
-    """Tile ``(N, C, H, W)`` images into a ``(3, H', W')`` grid with ``nrow`` per row."""
-    n, c, h, w = images.shape
-    if c == 1:
-        images = images.expand(n, 3, h, w)
-    ncol = (n + nrow - 1) // nrow
-    grid = torch.ones(3, ncol * (h + pad) + pad, nrow * (w + pad) + pad)
-    for i in range(n):
-        r, q = divmod(i, nrow)
-        y, x = pad + r * (h + pad), pad + q * (w + pad)
-        grid[:, y : y + h, x : x + w] = images[i, :3]
-    return grid
-
-
-def save_image_grid(grid: Tensor, path: str | Path) -> Path:
-    """Write a ``(3, H, W)`` float grid in ``[0, 1]`` to ``path`` as PNG."""
-    import cv2
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    arr = (grid.clamp(0, 1).permute(1, 2, 0).numpy() * 255).round().astype("uint8")
-    if not cv2.imwrite(str(path), cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write image grid to {path}")
-    return path
+            write_png(Path(logger.log_dir) / "images" / f"{name}_{self.global_step:07d}.png", grid)

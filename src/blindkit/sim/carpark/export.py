@@ -23,6 +23,8 @@ import torch
 from pycocotools import mask as mask_utils
 from torch import Tensor
 
+from blindkit.images import write_png, write_uint8
+
 __all__ = [
     "POSE_HEADER",
     "CocoWriter",
@@ -36,11 +38,9 @@ POSE_HEADER = ("frame", "floor", "x", "y", "z", "qw", "qx", "qy", "qz")
 CAR_CATEGORY = {"id": 1, "name": "car", "supercategory": "vehicle"}
 
 
-def write_rgb(path: Path, rgb: Tensor) -> None:
-    """Write a ``(3, H, W)`` float image in ``[0, 1]`` as an 8-bit PNG."""
-    arr = (rgb.clamp(0, 1) * 255).round().byte().permute(1, 2, 0).cpu().numpy()
-    if not cv2.imwrite(str(path), cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write {path}")
+def write_rgb(path: Path, rgb: Tensor) -> Path:
+    """Write a ``(3, H, W)`` float frame in ``[0, 1]`` as an 8-bit PNG (:func:`write_png`)."""
+    return write_png(path, rgb)
 
 
 def write_poses_csv(
@@ -146,10 +146,7 @@ def preview_grid(rows: Sequence[tuple[str, Tensor, Tensor]], path: Path, pad: in
     tiles = [
         np.pad(t, ((0, 0), (0, width - t.shape[1]), (0, 0)), constant_values=255) for t in tiles
     ]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(tiles), cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write {path}")
-    return path
+    return write_uint8(path, cv2.cvtColor(np.concatenate(tiles), cv2.COLOR_RGB2BGR))
 
 
 def instance_colours_batch(instance: Tensor) -> Tensor:
