@@ -18,8 +18,8 @@ from torch.utils.data import default_collate
 from blindkit.cli.options import OneLineParser, int_in_range, output_file
 from blindkit.data.datamodule import BlindDataModule
 from blindkit.data.errors import DataError
+from blindkit.images import make_grid, write_png
 from blindkit.recipe import RecipeError
-from blindkit.tasks.base import make_grid, save_image_grid
 
 __all__ = ["main", "preview_grid"]
 
@@ -81,7 +81,7 @@ def main(argv: Sequence[str]) -> int:
         if not isinstance(dm, BlindDataModule):
             p.error(f"the recipe's data is {type(dm).__name__}; preview needs a BlindDataModule")
         grid = preview_grid(dm, args.n, args.seed, train=args.split == "train")
-        path = save_image_grid(grid, Path(args.out))
+        path = write_png(Path(args.out), grid)
     except (DataError, RecipeError, ValueError) as exc:
         print(f"blindkit data preview: error: {exc}", file=sys.stderr)
         return 2
