@@ -25,13 +25,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import lightning.pytorch as pl
 import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor, nn
 
 from blindkit.checkpoint import load_vqvae
 from blindkit.models.vqvae2 import LatentEncoder
+from blindkit.optim import OptimizerFactories
 from blindkit.registry import REGISTRY
 
 __all__ = ["DownstreamTask", "load_encoder", "probe_channels"]
@@ -62,7 +62,7 @@ def probe_channels(encoder: nn.Module, image_size: int = 64, in_channels: int = 
     return int(out.shape[1])
 
 
-class DownstreamTask(pl.LightningModule):
+class DownstreamTask(OptimizerFactories):
     """Base of tasks that train a head on an encoder's latent.
 
     Args:
@@ -71,7 +71,7 @@ class DownstreamTask(pl.LightningModule):
         freeze_encoder: freeze the encoder (the paper's setting); ``False`` trains it too.
         cache_latents: ask the datamodule to precompute the latents once (frozen only).
         optimizer: optimiser factory over the trainable parameters; ``None`` uses
-            :meth:`default_optimizer`.
+            :meth:`default_optimizer` (:mod:`blindkit.optim`).
         scheduler: LR scheduler factory; ``None`` uses :meth:`default_scheduler`.
     """
 
@@ -138,18 +138,6 @@ class DownstreamTask(pl.LightningModule):
     def default_optimizer(self, params: Any) -> torch.optim.Optimizer:
         """Adam, lr 1e-4 (the paper's pose-regression setting)."""
         return torch.optim.Adam(params, lr=1e-4)
-
-    def default_scheduler(self, optimizer: torch.optim.Optimizer) -> Any:
-        """No schedule (subclasses override)."""
-        return None
-
-    def configure_optimizers(self) -> Any:
-        params = [p for p in self.parameters() if p.requires_grad]
-        opt = (self.optimizer_factory or self.default_optimizer)(params)
-        sched = (self.scheduler_factory or self.default_scheduler)(opt)
-        if sched is None:
-            return opt
-        return {"optimizer": opt, "lr_scheduler": sched}
 
     # ----------------------------------------------------------------- the task
     def compute_loss(self, batch: dict[str, Any], stage: str) -> Tensor:

@@ -1,29 +1,10 @@
-"""The training objective of §III-A, one function per equation of the paper."""
+"""The training objective of §III-A, one function per equation of the paper.
 
-from blindkit.losses.blindness import (
-    BlindLossTerms,
-    clean_first_reconstruction_loss,
-    code_agreement_loss,
-    masked_mse,
-    masked_reconstruction_loss,
-    quantization_loss,
-    siamese_latent_loss,
-    siamese_loss,
-    siamese_reconstruction_loss,
-    total_loss,
-    vq_loss,
-)
+Everything is defined in :mod:`blindkit.losses.blindness`; its public names are re-exported
+here unchanged (``blindkit.losses.vq_loss`` is ``blindkit.losses.blindness.vq_loss``).
+"""
 
-__all__ = [
-    "BlindLossTerms",
-    "clean_first_reconstruction_loss",
-    "code_agreement_loss",
-    "masked_mse",
-    "masked_reconstruction_loss",
-    "quantization_loss",
-    "siamese_latent_loss",
-    "siamese_loss",
-    "siamese_reconstruction_loss",
-    "total_loss",
-    "vq_loss",
-]
+from blindkit.losses import blindness
+from blindkit.losses.blindness import *  # noqa: F403  (exactly blindness.__all__)
+
+__all__ = list(blindness.__all__)

@@ -9,7 +9,7 @@ pixel counts), not a NaN.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import torch
 from torch import Tensor
@@ -18,6 +18,8 @@ from blindkit.models.vqvae2 import VQVAE2Encoding
 
 __all__ = [
     "BlindLossTerms",
+    "LossTerms",
+    "VQLossTerms",
     "clean_first_reconstruction_loss",
     "code_agreement_loss",
     "masked_mse",
@@ -162,6 +164,35 @@ def siamese_loss(l_l: Tensor, l_o: Tensor, gamma_o: float) -> Tensor:
 def total_loss(l_vq: Tensor, l_s: Tensor, omega: float) -> Tensor:
     """L, eq. (8): ``L_VQ + omega * L_S``."""
     return l_vq + omega * l_s
+
+
+class LossTerms(Protocol):
+    """What every task's ``compute_losses`` returns first: a NamedTuple of loss terms.
+
+    ``total`` is the loss back-propagated; :meth:`as_dict` names every term for logging
+    (``"loss"`` for the total) and for the non-finite guard.
+    """
+
+    @property
+    def total(self) -> Tensor:
+        """The loss that is back-propagated."""
+        ...
+
+    def as_dict(self) -> dict[str, Tensor]:
+        """``{"loss": total, ...}`` with log-friendly names."""
+        ...
+
+
+class VQLossTerms(NamedTuple):
+    """The terms of plain VQ-VAE-2 training: L_VQ (eq. 4) = L_r (eq. 2) + gamma_q L_q (eq. 1)."""
+
+    total: Tensor
+    recon: Tensor
+    quant: Tensor
+
+    def as_dict(self) -> dict[str, Tensor]:
+        """``{"loss": total, "loss_r": recon, "loss_q": quant}``."""
+        return {"loss": self.total, "loss_r": self.recon, "loss_q": self.quant}
 
 
 class BlindLossTerms(NamedTuple):

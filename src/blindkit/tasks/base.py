@@ -9,7 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import lightning.pytorch as pl
 import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
@@ -17,7 +16,9 @@ from torch import Tensor
 from blindkit.checkpoint import NET_CONFIG_KEY, TRAIN_SIZE_KEY
 from blindkit.errors import BlindkitError
 from blindkit.images import make_grid, write_png
+from blindkit.losses import LossTerms
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
+from blindkit.optim import OptimizerFactories
 
 __all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "make_grid", "save_image_grid"]
 
@@ -30,17 +31,23 @@ class NonFiniteLossError(BlindkitError, FloatingPointError):
 
 
 def default_optimizer(params: Any) -> torch.optim.Optimizer:
-    """Adam with lr 3e-4, the optimiser of the paper's VQ-VAE training."""
+    """Adam with lr 3e-4, the optimiser of the paper's VQ-VAE training.
+
+    :meth:`VQTaskBase.default_optimizer`; kept as a function because run configs saved
+    before the one convention (:mod:`blindkit.optim`) name it
+    (``optimizer: blindkit.tasks.default_optimizer``).
+    """
     return torch.optim.Adam(params, lr=3e-4)
 
 
-class VQTaskBase(pl.LightningModule):
+class VQTaskBase(OptimizerFactories):
     """Base of :class:`VQVAETask` and :class:`BlindTask`.
 
     Args:
         net: the :class:`VQVAE2` to train; ``None`` builds one with default sizes.
         gamma_q: weight of L_q in L_VQ (eq. 4).
-        optimizer: a callable from parameters to an optimiser (Adam 3e-4 by default).
+        optimizer: a callable from parameters to an optimiser; ``None`` uses
+            :meth:`default_optimizer`, Adam 3e-4 (:mod:`blindkit.optim`).
         scheduler: optional callable from an optimiser to an LR scheduler.
         gradient_clip_norm: clip the gradient norm at this value unless the Trainer sets its
             own ``gradient_clip_val``; ``None`` disables. Clipping at 1.0 kept the Siamese
@@ -52,7 +59,7 @@ class VQTaskBase(pl.LightningModule):
         self,
         net: VQVAE2 | None = None,
         gamma_q: float = 1.0,
-        optimizer: OptimizerCallable = default_optimizer,
+        optimizer: OptimizerCallable | None = None,
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
         grid_size: int = 8,
@@ -72,11 +79,9 @@ class VQTaskBase(pl.LightningModule):
         self.train_size: tuple[int, int] | None = None
 
     # ----------------------------------------------------------------- optimisation
-    def configure_optimizers(self) -> Any:
-        opt = self.optimizer_factory(self.parameters())
-        if self.scheduler_factory is None:
-            return opt
-        return {"optimizer": opt, "lr_scheduler": self.scheduler_factory(opt)}
+    def default_optimizer(self, params: Any) -> torch.optim.Optimizer:
+        """Adam, lr 3e-4 (the paper's VQ-VAE training): :func:`default_optimizer`."""
+        return default_optimizer(params)
 
     def configure_gradient_clipping(
         self,
@@ -117,6 +122,23 @@ class VQTaskBase(pl.LightningModule):
         if "cuda" in rng and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(rng["cuda"])
 
+    # ----------------------------------------------------------------- the contract
+    def compute_losses(
+        self, batch: Any, update: bool | None = None
+    ) -> tuple[LossTerms, Tensor, VQVAE2Encoding]:
+        """One forward pass: ``(terms, reconstructions, encoding)`` (every task's contract).
+
+        Args:
+            batch: the task's batch (a :class:`~blindkit.batch.BlindBatch` for blinding).
+            update: whether the EMA codebooks update (``None``: in training mode).
+
+        Returns:
+            ``terms``, a NamedTuple of the loss terms (:class:`~blindkit.losses.LossTerms`:
+            ``total`` and ``as_dict()``); the reconstructions of every image the network saw,
+            along the batch axis; and the :class:`~blindkit.models.VQVAE2Encoding`.
+        """
+        raise NotImplementedError(f"{type(self).__name__} must implement compute_losses")
+
     # ----------------------------------------------------------------- guards, logging
     def check_finite(self, terms: dict[str, Tensor]) -> None:
         """Raise :class:`NonFiniteLossError` naming the step and the first bad term."""
@@ -133,28 +155,21 @@ class VQTaskBase(pl.LightningModule):
 
     def log_codebooks(self, enc: VQVAE2Encoding, stage: str) -> None:
         """Log per-level perplexity, usage and dead codes."""
+        train = stage == "train"
         for level, out in (("top", enc.top), ("bottom", enc.bottom)):
-            self.log(
-                f"{stage}/perplexity_{level}",
-                out.perplexity,
-                on_step=stage == "train",
-                on_epoch=stage != "train",
-                sync_dist=stage != "train",
+            health = (
+                ("perplexity", out.perplexity),
+                ("usage", out.usage),
+                ("dead_codes", out.dead_codes.float()),
             )
-            self.log(
-                f"{stage}/usage_{level}",
-                out.usage,
-                on_step=stage == "train",
-                on_epoch=stage != "train",
-                sync_dist=stage != "train",
-            )
-            self.log(
-                f"{stage}/dead_codes_{level}",
-                out.dead_codes.float(),
-                on_step=stage == "train",
-                on_epoch=stage != "train",
-                sync_dist=stage != "train",
-            )
+            for name, value in health:
+                self.log(
+                    f"{stage}/{name}_{level}",
+                    value,
+                    on_step=train,
+                    on_epoch=not train,
+                    sync_dist=not train,
+                )
 
     def log_terms(self, terms: dict[str, Tensor], stage: str, batch_size: int) -> None:
         """Log every loss term under ``stage/``."""

@@ -24,7 +24,7 @@ from blindkit.losses import (
 )
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 from blindkit.registry import register
-from blindkit.tasks.base import VQTaskBase, default_optimizer
+from blindkit.tasks.base import VQTaskBase
 from blindkit.tasks.collapse import CollapseMonitor, latent_shift_ratio
 
 __all__ = ["BlindTask"]
@@ -99,7 +99,7 @@ class BlindTask(VQTaskBase):
             or ``"all"`` (the overlaid arm too).
         mask_mode: ``"soft"`` uses the mask as given (feathered edges weigh partially);
             ``"binary"`` thresholds it at 0.5. Default ``"soft"``.
-        optimizer: optimiser factory (Adam 3e-4).
+        optimizer: optimiser factory; ``None``: Adam 3e-4 (:mod:`blindkit.optim`).
         scheduler: optional LR scheduler factory.
         gradient_clip_norm: gradient-norm clipping (1.0) unless the Trainer sets its own.
         grid_size: images per row of the validation grid.
@@ -122,7 +122,7 @@ class BlindTask(VQTaskBase):
         latent_space: Literal["quantized", "pre", "both"] = "quantized",
         codebook_update_from: Literal["clean", "clean+natural", "all"] = "clean",
         mask_mode: Literal["soft", "binary"] = "soft",
-        optimizer: OptimizerCallable = default_optimizer,
+        optimizer: OptimizerCallable | None = None,
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
         grid_size: int = 8,
@@ -244,9 +244,9 @@ class BlindTask(VQTaskBase):
     def compute_losses(
         self, batch: BlindBatch, update: bool | None = None
     ) -> tuple[BlindLossTerms, Tensor, VQVAE2Encoding]:
-        """One batched Siamese pass; returns the loss terms, the reconstructions and encoding.
+        """One batched Siamese pass: the loss terms, the reconstructions and the encoding.
 
-        The reconstructions are ``[D(e_c); D(e_c'); D(e_nat)]`` along the batch axis.
+        The contract of :meth:`VQTaskBase.compute_losses`. The reconstructions are ``[D(e_c); D(e_c'); D(e_nat)]`` along the batch axis.
         """
         if not self._validated:
             validate_blind_batch(batch)

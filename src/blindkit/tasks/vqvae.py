@@ -9,10 +9,10 @@ import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
 
-from blindkit.losses import masked_mse, quantization_loss, vq_loss
+from blindkit.losses import VQLossTerms, masked_mse, quantization_loss, vq_loss
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 from blindkit.registry import register
-from blindkit.tasks.base import VQTaskBase, default_optimizer
+from blindkit.tasks.base import VQTaskBase
 
 __all__ = ["VQVAETask"]
 
@@ -32,7 +32,7 @@ class VQVAETask(VQTaskBase):
         net: the network (default sizes when ``None``).
         gamma_q: weight of L_q.
         image_keys: batch keys to reconstruct; missing keys are skipped.
-        optimizer: optimiser factory (Adam 3e-4).
+        optimizer: optimiser factory; ``None``: Adam 3e-4 (:mod:`blindkit.optim`).
         scheduler: optional LR scheduler factory.
         gradient_clip_norm: gradient-norm clipping unless the Trainer sets its own.
         grid_size: images per row of the validation grid.
@@ -43,7 +43,7 @@ class VQVAETask(VQTaskBase):
         net: VQVAE2 | None = None,
         gamma_q: float = 1.0,
         image_keys: Sequence[str] = ("image", "overlay", "natural"),
-        optimizer: OptimizerCallable = default_optimizer,
+        optimizer: OptimizerCallable | None = None,
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
         grid_size: int = 8,
@@ -59,32 +59,33 @@ class VQVAETask(VQTaskBase):
 
     def compute_losses(
         self, batch: dict[str, Tensor], update: bool | None = None
-    ) -> tuple[dict[str, Tensor], Tensor, Tensor, VQVAE2Encoding]:
-        """One pass: the loss terms, the input images, their reconstructions, the encoding."""
+    ) -> tuple[VQLossTerms, Tensor, VQVAE2Encoding]:
+        """One pass: the loss terms, the reconstructions and the encoding.
+
+        The reconstructions are those of the images under ``image_keys``, concatenated in
+        that order along the batch axis.
+        """
         x = self._images(batch)
         recon, enc = self.net(x, update)
         l_r = masked_mse(x, recon, torch.ones_like(x[:, :1]))
         l_q = quantization_loss(enc)
-        terms = {"loss": vq_loss(l_r, l_q, self.gamma_q), "loss_r": l_r, "loss_q": l_q}
-        return terms, x, recon, enc
+        return VQLossTerms(vq_loss(l_r, l_q, self.gamma_q), l_r, l_q), recon, enc
 
-    def _step(
-        self, batch: dict[str, Tensor], stage: str
-    ) -> tuple[dict[str, Tensor], Tensor, Tensor]:
-        terms, x, recon, enc = self.compute_losses(batch)
-        self.log_terms(terms, stage, x.shape[0])
+    def _step(self, batch: dict[str, Tensor], stage: str) -> tuple[VQLossTerms, Tensor]:
+        terms, recon, enc = self.compute_losses(batch)
+        self.log_terms(terms.as_dict(), stage, recon.shape[0])
         self.log_codebooks(enc, stage)
-        return terms, x, recon
+        return terms, recon
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        terms, _, _ = self._step(batch, "train")
-        self.check_finite(terms)
-        return terms["loss"]
+        terms, _ = self._step(batch, "train")
+        self.check_finite(terms.as_dict())
+        return terms.total
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
-        _, x, recon = self._step(batch, "val")
+        _, recon = self._step(batch, "val")
         if batch_idx == 0:
-            self.log_grid("val/reconstruction", [x, recon])
+            self.log_grid("val/reconstruction", [self._images(batch), recon])
 
     def test_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
         self._step(batch, "test")
