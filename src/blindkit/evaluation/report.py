@@ -8,7 +8,7 @@ the whole image, latent leakage, the linear probe and codebook health follow.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -107,8 +107,14 @@ def _image_table(metrics: dict[str, Any], region: str) -> list[str]:
     return lines
 
 
-def _leakage_tables(metrics: dict[str, Any]) -> list[str]:
-    methods = metrics["methods"]
+def _per_network(metrics: dict[str, Any]) -> Iterator[tuple[str, str, dict[str, Any]]]:
+    """``(class, network label, leakage entry)`` for every class and every scored network."""
+    for cls, c in metrics["classes"].items():
+        for key, leak in c["leakage"].items():
+            yield cls, metrics["methods"][key]["label"], leak
+
+
+def _leakage_table(metrics: dict[str, Any]) -> list[str]:
     lines = [
         "Mean |e_c' − e_c| of the quantised maps and the fraction of identical codes, per level "
         "(top grid H/8, bottom grid H/4), with M brought to each grid as the covered fraction "
@@ -120,20 +126,26 @@ def _leakage_tables(metrics: dict[str, Any]) -> list[str]:
         "identical outside | mean abs e_c | shift ratio |",
         "|---|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for cls, c in metrics["classes"].items():
-        for key, leak in c["leakage"].items():
-            for level in ("top", "bottom"):
-                d, s = leak["latent_abs_diff"][level], leak["identical_codes"][level]
-                lines.append(
-                    f"| {cls} | {methods[key]['label']} | {level} | {_fmt(d['inside'], 4)} | "
-                    f"{_fmt(d['outside'], 4)} | {_fmt(s['inside'])} | {_fmt(s['outside'])} | "
-                    f"{_fmt(leak['latent_abs_mean'][level], 4)} | "
-                    f"{_fmt(leak.get('latent_shift_ratio'), 3)} |"
-                )
-    lines += [
-        "",
-        "### Linear probe: can a linear classifier tell e_c from e_c'?",
-        "",
+    for cls, label, leak in _per_network(metrics):
+        for level in ("top", "bottom"):
+            d, s = leak["latent_abs_diff"][level], leak["identical_codes"][level]
+            lines.append(
+                f"| {cls} | {label} | {level} | {_fmt(d['inside'], 4)} | "
+                f"{_fmt(d['outside'], 4)} | {_fmt(s['inside'])} | {_fmt(s['outside'])} | "
+                f"{_fmt(leak['latent_abs_mean'][level], 4)} | "
+                f"{_fmt(leak.get('latent_shift_ratio'), 3)} |"
+            )
+    return lines
+
+
+def _probe_reading(p: dict[str, Any]) -> str:
+    if p["ci_low"] <= 0.5 <= p["ci_high"]:
+        return "cannot tell them apart (CI holds 50%)"
+    return "tells them apart" if p["ci_low"] > 0.5 else "below chance"
+
+
+def _probe_table(metrics: dict[str, Any]) -> list[str]:
+    lines = [
         "Logistic regression on frozen latents, held-out pairs; 50% means it cannot (blind to a "
         "linear reader), 100% means the object is plainly in the latent.",
         "",
@@ -141,23 +153,17 @@ def _leakage_tables(metrics: dict[str, Any]) -> list[str]:
         "| features | reading |",
         "|---|---|---:|---|---:|---:|---|---|",
     ]
-    for cls, c in metrics["classes"].items():
-        for key, leak in c["leakage"].items():
-            p = leak["probe"]
-            if p["accuracy"] is None:
-                lines.append(f"| {cls} | {methods[key]['label']} | n/a | | | | | {p['note']} |")
-                continue
-            reading = (
-                "cannot tell them apart (CI holds 50%)"
-                if p["ci_low"] <= 0.5 <= p["ci_high"]
-                else ("tells them apart" if p["ci_low"] > 0.5 else "below chance")
-            )
-            lines.append(
-                f"| {cls} | {methods[key]['label']} | {100 * p['accuracy']:.1f}% | "
-                f"{100 * p['ci_low']:.1f}–{100 * p['ci_high']:.1f}% "
-                f"({100 * p['confidence']:.0f}% Wilson) | {p['n_test']} / {p['n_train']} | "
-                f"{100 * p['train_accuracy']:.1f}% | {p['features']} | {reading} |"
-            )
+    for cls, label, leak in _per_network(metrics):
+        p = leak["probe"]
+        if p["accuracy"] is None:
+            lines.append(f"| {cls} | {label} | n/a | | | | | {p['note']} |")
+            continue
+        lines.append(
+            f"| {cls} | {label} | {100 * p['accuracy']:.1f}% | "
+            f"{100 * p['ci_low']:.1f}–{100 * p['ci_high']:.1f}% "
+            f"({100 * p['confidence']:.0f}% Wilson) | {p['n_test']} / {p['n_train']} | "
+            f"{100 * p['train_accuracy']:.1f}% | {p['features']} | {_probe_reading(p)} |"
+        )
     return lines
 
 
@@ -237,7 +243,9 @@ def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = 
         lines += _collapse_verdict(cls, c)
     for region in ("inside", "outside", "whole"):
         lines += [f"## {_REGION_TITLES[region]}", "", *_image_table(metrics, region), ""]
-    lines += ["## Latent leakage", "", *_leakage_tables(metrics), ""]
+    lines += ["## Latent leakage", "", *_leakage_table(metrics), ""]
+    lines += ["### Linear probe: can a linear classifier tell e_c from e_c'?", ""]
+    lines += [*_probe_table(metrics), ""]
     lines += ["## Codebook health", "", *_codebook_table(metrics), ""]
     if grid_files:
         lines += ["## Examples", "", "Columns: " + "; ".join(GRID_COLUMNS) + ".", ""]
