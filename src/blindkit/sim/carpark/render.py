@@ -28,7 +28,7 @@ from torch import Tensor
 from blindkit.sim.carpark.camera import CameraBatch
 from blindkit.sim.carpark.layout import Material
 from blindkit.sim.carpark.scene import Scene
-from blindkit.sim.carpark.shading import shade
+from blindkit.sim.carpark.shading import Hits, shade
 from blindkit.sim.carpark.textures import NoiseTable
 
 __all__ = ["CarparkRenderer", "RenderOutput"]
@@ -335,18 +335,15 @@ class CarparkRenderer:
         p = (pos[:, 0, None] + t0 * dx, pos[:, 1, None] + t0 * dy, pos[:, 2, None] + t0 * dz)
         normal = self._normals(d, inv, attr, bw, kind, cams)
         col = (attr[6:9] * bw + (1.0 - bw)).permute(1, 2, 0)
+        hits = Hits(p, normal, mat, col, flo)
         rgb = shade(
             self.scene,
             self.noise,
             cams,
-            p,
+            hits,
             d,
             t,
             sky,
-            normal,
-            mat,
-            col,
-            flo,
             seed,
             self.lamps,
             self.fog,

@@ -10,6 +10,8 @@ distance fog, a filmic tone curve and seeded sensor noise. Selections are arithm
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torch import Tensor
 
@@ -18,19 +20,30 @@ from blindkit.sim.carpark.layout import Material
 from blindkit.sim.carpark.scene import Scene
 from blindkit.sim.carpark.textures import NoiseTable, Surface, material_albedo
 
-__all__ = ["albedo", "shade"]
+__all__ = ["Hits", "albedo", "shade"]
 
 
-def albedo(
-    scene: Scene,
-    noise: NoiseTable,
-    p: tuple[Tensor, Tensor, Tensor],
-    n: tuple[Tensor, Tensor, Tensor],
-    mat: Tensor,
-    col: Tensor,
-    flo: Tensor,
-) -> Tensor:
+class Hits(NamedTuple):
+    """What each ray hit, per view ``F`` and pixel ``R``: the inputs of the shading.
+
+    Attributes:
+        p: hit points, per component ``(F, R)``.
+        n: unit normals facing the rays, per component.
+        mat: materials ``(F, R)`` (:class:`Material`; 0 where the ray escaped).
+        col: per-primitive colours ``(F, R, 3)``.
+        flo: storeys of the primitives ``(F, R)``.
+    """
+
+    p: tuple[Tensor, Tensor, Tensor]
+    n: tuple[Tensor, Tensor, Tensor]
+    mat: Tensor
+    col: Tensor
+    flo: Tensor
+
+
+def albedo(scene: Scene, noise: NoiseTable, hits: Hits) -> Tensor:
     """``(F, R, 3)`` albedo, each material textured on its own sorted slice of pixels."""
+    p, n, mat, col, flo = hits
     shape = mat.shape
     m = mat.reshape(-1)
     order = torch.argsort(m)
@@ -57,40 +70,33 @@ def shade(
     scene: Scene,
     noise: NoiseTable,
     cams: CameraBatch,
-    p: tuple[Tensor, Tensor, Tensor],
+    hits: Hits,
     d: tuple[Tensor, Tensor, Tensor],
     t: Tensor,
     sky: Tensor,
-    n: tuple[Tensor, Tensor, Tensor],
-    mat: Tensor,
-    col: Tensor,
-    flo: Tensor,
     seed: int,
     lamps: int = 5,
     fog: float = 0.0,
     noise_std: float = 0.01,
 ) -> Tensor:
-    """``(F, R, 3)`` RGB of the hit points ``p`` (per component ``(F, R)``), tone-mapped.
+    """``(F, R, 3)`` RGB of the ray hits, tone-mapped.
 
     Args:
         scene: the scene (lamps, lighting, layout).
         noise: the texture noise table.
         cams: the views.
-        p: hit points.
+        hits: what each ray hit (:class:`Hits`).
         d: ray directions.
         t: depths (``>= 1e5`` where a ray escaped).
         sky: rays that escaped.
-        n: unit normals facing the rays.
-        mat: materials.
-        col: per-primitive colours ``(F, R, 3)``.
-        flo: storeys of the primitives.
         seed: sensor-noise seed.
         lamps: nearest lamps that light each view.
         fog: fog density per metre.
         noise_std: sensor noise.
     """
     s, light, lay = scene, scene.lighting, scene.layout
-    base = albedo(scene, noise, p, n, mat, col, flo)
+    base = albedo(scene, noise, hits)
+    p, n, mat, col = hits.p, hits.n, hits.mat, hits.col
     dev = p[0].device
     irr = light.ambient * (0.8 + 0.2 * n[2].abs())
     lamp_rgb = torch.tensor(light.lamp_colour, device=dev)
