@@ -7,6 +7,7 @@ ours for comparison; they are quoted from the paper, not measured here.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -90,6 +91,15 @@ def _table(table: str, results: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _per_model(by_model: dict[str, dict[str, Any]], cell: Callable[[Any], str]) -> list[str]:
+    """A bullet ``- <row name>: <key> <cell>, ...`` per model of :data:`ROW_NAMES` in ``by_model``."""
+    return [
+        f"- {label}: " + ", ".join(f"{k} {cell(v)}" for k, v in by_model[model].items())
+        for model, label in ROW_NAMES.items()
+        if by_model.get(model)
+    ]
+
+
 def write_report(
     out: Path, results: dict[str, Any], plots: dict[str, Any], meta: dict[str, Any]
 ) -> dict[str, Any]:
@@ -127,23 +137,16 @@ def write_report(
     for table in ("table1", "table2", "table3"):
         lines += _table(table, results)
     lines += ["Median rotation error (degrees) of the cross-run models:", ""]
-    for model, label in ROW_NAMES.items():
-        if model in results["rotation"]:
-            vals = ", ".join(f"{k} {v:.1f}" for k, v in results["rotation"][model].items())
-            lines.append(f"- {label}: {vals}")
+    lines += _per_model(results["rotation"], lambda v: f"{v:.1f}")
     lines += [
         "",
         "Cross-run detail: 2-D median error (m) / share of frames on the right storey:",
         "",
     ]
-    for model, label in ROW_NAMES.items():
-        det = results.get("crossrun_detail", {}).get(model)
-        if det:
-            vals = ", ".join(
-                f"{k} {v['median_t2d']:.2f} m / {100 * v['floor_rate']:.0f} %"
-                for k, v in det.items()
-            )
-            lines.append(f"- {label}: {vals}")
+    lines += _per_model(
+        results.get("crossrun_detail", {}),
+        lambda v: f"{v['median_t2d']:.2f} m / {100 * v['floor_rate']:.0f} %",
+    )
     lines += [
         "",
         "Target (car-blind lowest on every unseen column, >= 15 % below both baselines):",
