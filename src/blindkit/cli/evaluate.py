@@ -7,7 +7,15 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from blindkit.cli.messages import report
-from blindkit.cli.options import OneLineParser, device, float_above, int_in_range, output_folder
+from blindkit.cli.options import (
+    add_no_progress,
+    add_overwrite,
+    command_parser,
+    device,
+    float_above,
+    int_in_range,
+    output_folder,
+)
 from blindkit.outputs import existing_outputs
 
 __all__ = ["build_parser", "main"]
@@ -15,14 +23,12 @@ __all__ = ["build_parser", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit evaluate``."""
-    p = OneLineParser(
-        prog="blindkit evaluate",
-        description=(
-            "Score a checkpoint against mask-given inpainting on a fixed overlay set (the "
-            "paper's Table IV protocol: L1/MSE/PSNR inside M), with latent leakage, a linear "
-            "probe and codebook health. Writes OUT/metrics.json, OUT/report.md and "
-            "OUT/grid_<class>.png."
-        ),
+    p = command_parser(
+        "evaluate",
+        "Score a checkpoint against mask-given inpainting on a fixed overlay set (the "
+        "paper's Table IV protocol: L1/MSE/PSNR inside M), with latent leakage, a linear "
+        "probe and codebook health. Writes OUT/metrics.json, OUT/report.md and "
+        "OUT/grid_<class>.png.",
     )
     p.add_argument("--ckpt", required=True, help="checkpoint to evaluate (BlindTask or VQVAETask)")
     src = p.add_mutually_exclusive_group(required=True)
@@ -48,12 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--grid-images", type=int_in_range(0), default=6, help="rows of each class grid (6)"
     )
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace the results of an earlier run in OUT (refused otherwise)",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_overwrite(p, "the results of an earlier run in OUT")
+    add_no_progress(p)
     return p
 
 

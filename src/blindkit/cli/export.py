@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from blindkit.cli.options import OneLineParser, int_in_range
+from blindkit.cli.options import add_overwrite, command_parser, int_in_range
 
 __all__ = ["build_parser", "main"]
 
@@ -16,15 +16,13 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit export``."""
     from blindkit.evaluation.export import EXPORT_FORMATS, ONNX_OPSET, ONNX_OPSETS
 
-    p = OneLineParser(
-        prog="blindkit export",
-        description=(
-            "Export a checkpoint's network in eval mode (codebooks frozen): the encoder "
-            "(image -> latent e) or the full autoencoder (image -> reconstruction). Input "
-            "'image' is (B, 3, H, W) float32 in [0, 1], H and W multiples of 8; batch, H and W "
-            "are dynamic. onnx and pt2 go through torch.export; torchscript is deprecated by "
-            "torch 2.13 and kept for existing users."
-        ),
+    p = command_parser(
+        "export",
+        "Export a checkpoint's network in eval mode (codebooks frozen): the encoder "
+        "(image -> latent e) or the full autoencoder (image -> reconstruction). Input "
+        "'image' is (B, 3, H, W) float32 in [0, 1], H and W multiples of 8; batch, H and W "
+        "are dynamic. onnx and pt2 go through torch.export; torchscript is deprecated by "
+        "torch 2.13 and kept for existing users.",
     )
     p.add_argument("--ckpt", required=True, help="checkpoint to export")
     p.add_argument("--format", choices=EXPORT_FORMATS, required=True)
@@ -42,9 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=64,
         help="side of the tracing input, a multiple of 8 (64)",
     )
-    p.add_argument(
-        "--overwrite", action="store_true", help="replace --out if it exists (refused otherwise)"
-    )
+    add_overwrite(p, "--out if it exists")
     return p
 
 

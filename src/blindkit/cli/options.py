@@ -19,10 +19,13 @@ import math
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import NoReturn, TypeVar
 
 __all__ = [
     "OneLineParser",
+    "add_no_progress",
+    "add_overwrite",
+    "command_parser",
     "device",
     "float_above",
     "float_in_range",
@@ -30,6 +33,26 @@ __all__ = [
     "output_file",
     "output_folder",
 ]
+
+
+def command_parser(command: str, description: str) -> OneLineParser:
+    """The :class:`OneLineParser` of ``blindkit COMMAND`` (its ``prog`` names the command)."""
+    return OneLineParser(prog=f"blindkit {command}", description=description)
+
+
+def add_overwrite(p: argparse.ArgumentParser, replaces: str) -> None:
+    """``--overwrite``: replace ``replaces``; without it, existing results are refused."""
+    p.add_argument(
+        "--overwrite", action="store_true", help=f"replace {replaces} (refused otherwise)"
+    )
+
+
+def add_no_progress(p: argparse.ArgumentParser) -> None:
+    """``--no-progress``: no progress bars (for logs and CI)."""
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+N = TypeVar("N", int, float)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -40,51 +63,61 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
-    """An ``argparse`` type: an integer in ``[low, high]`` (no upper bound when ``None``)."""
+def _number(
+    convert: Callable[[str], N], expected: str, problem: Callable[[N, str], str | None]
+) -> Callable[[str], N]:
+    """An ``argparse`` type: ``convert(text)``, refused with ``problem(value, text)`` if any."""
 
-    def parse(text: str) -> int:
+    def parse(text: str) -> N:
         try:
-            value = int(text)
+            value = convert(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < low or (high is not None and value > high):
-            bound = f"between {low} and {high}" if high is not None else f"at least {low}"
-            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        why = problem(value, text)
+        if why is not None:
+            raise argparse.ArgumentTypeError(why)
         return value
 
     return parse
+
+
+def _bounds(low: float, high: float | None, fmt: str = "") -> str:
+    if high is None:
+        return f"at least {low:{fmt}}"
+    return f"between {low:{fmt}} and {high:{fmt}}"
+
+
+def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An ``argparse`` type: an integer in ``[low, high]`` (no upper bound when ``None``)."""
+
+    def problem(value: int, text: str) -> str | None:
+        if value < low or (high is not None and value > high):
+            return f"must be {_bounds(low, high)}, got {value}"
+        return None
+
+    return _number(int, "an integer", problem)
 
 
 def float_above(low: float) -> Callable[[str], float]:
     """An ``argparse`` type: a finite number greater than ``low``."""
 
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    def problem(value: float, text: str) -> str | None:
         if not math.isfinite(value) or value <= low:
-            raise argparse.ArgumentTypeError(f"must be a finite number above {low:g}, got {text}")
-        return value
+            return f"must be a finite number above {low:g}, got {text}"
+        return None
 
-    return parse
+    return _number(float, "a number", problem)
 
 
 def float_in_range(low: float, high: float | None = None) -> Callable[[str], float]:
     """An ``argparse`` type: a finite number in ``[low, high]`` (no upper bound when ``None``)."""
 
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    def problem(value: float, text: str) -> str | None:
         if not math.isfinite(value) or value < low or (high is not None and value > high):
-            bound = f"between {low:g} and {high:g}" if high is not None else f"at least {low:g}"
-            raise argparse.ArgumentTypeError(f"must be a finite number {bound}, got {text}")
-        return value
+            return f"must be a finite number {_bounds(low, high, 'g')}, got {text}"
+        return None
 
-    return parse
+    return _number(float, "a number", problem)
 
 
 def device(text: str) -> str:

@@ -7,7 +7,13 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from blindkit.cli.options import OneLineParser, device, int_in_range
+from blindkit.cli.options import (
+    add_no_progress,
+    add_overwrite,
+    command_parser,
+    device,
+    int_in_range,
+)
 
 #: Largest ``--size``: a 8192 px side already needs gigabytes of activations.
 MAX_SIZE = 8192
@@ -46,14 +52,12 @@ def _interrupted(out: str, code: int) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``blindkit remove``."""
-    p = OneLineParser(
-        prog="blindkit remove",
-        description=(
-            "Decode each image through the blind model with no mask (x -> D(E(x))) and write "
-            "OUT/<stem>.png at the input's resolution. A directory argument means every image "
-            "in it. Existing output files are refused unless --overwrite is given; results "
-            "are written beside OUT first and moved in when all are done."
-        ),
+    p = command_parser(
+        "remove",
+        "Decode each image through the blind model with no mask (x -> D(E(x))) and write "
+        "OUT/<stem>.png at the input's resolution. A directory argument means every image "
+        "in it. Existing output files are refused unless --overwrite is given; results "
+        "are written beside OUT first and moved in when all are done.",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files or directories")
     p.add_argument("--ckpt", required=True, help="blind checkpoint")
@@ -89,13 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"network precision ({DEFAULT_PRECISION}); 32 writes the same files at any "
         "--batch-size and --workers; bf16 is faster on CPUs with AMX/AVX512-BF16 and on GPUs",
     )
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace OUT/<stem>.png files that already exist (refused otherwise)",
-    )
+    add_overwrite(p, "OUT/<stem>.png files that already exist")
     p.add_argument("--device", type=device, default="cpu", help="torch device (cpu)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_no_progress(p)
     return p
 
 
