@@ -92,7 +92,8 @@ def test_total_is_eq8_of_its_terms(tiny_net_kwargs):
     torch.manual_seed(0)
     task = BlindTask(VQVAE2(**tiny_net_kwargs), omega=0.4, gamma_o=2.0).train()
     t, _, _ = task.compute_losses(_batch())
-    expected = t.recon + t.quant + 0.4 * (t.latent + 2.0 * t.overlay_recon)
+    expected = t.recon + t.quant + 0.4 * (t.latent + 2.0 * t.siamese_recon)
+    assert t.overlay_recon is t.siamese_recon  # the deprecated name still reads
     assert float(t.total.detach()) == pytest.approx(float(expected.detach()), rel=1e-5)
 
 

@@ -204,7 +204,12 @@ class BlindLossTerms(NamedTuple):
     quant: Tensor
     siamese: Tensor
     latent: Tensor
-    overlay_recon: Tensor
+    siamese_recon: Tensor
+
+    @property
+    def overlay_recon(self) -> Tensor:
+        """Deprecated name of :attr:`siamese_recon` (L_o, eq. 6); "overlay" names O only."""
+        return self.siamese_recon
 
     def as_dict(self) -> dict[str, Tensor]:
         """``{"loss": total, "loss_vq": ..., ...}`` with log-friendly names."""
@@ -215,5 +220,5 @@ class BlindLossTerms(NamedTuple):
             "loss_q": self.quant,
             "loss_s": self.siamese,
             "loss_l": self.latent,
-            "loss_o": self.overlay_recon,
+            "loss_o": self.siamese_recon,
         }

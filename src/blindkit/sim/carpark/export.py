@@ -121,7 +121,7 @@ def instance_colours(instance: Tensor) -> Tensor:
 
 
 def preview_grid(rows: Sequence[tuple[str, Tensor, Tensor]], path: Path, pad: int = 4) -> Path:
-    """Write a preview PNG: per row a label, frames on top and their masks overlaid below.
+    """Write a preview PNG: per row a label, frames on top, below them tinted by their car masks.
 
     Args:
         rows: ``(label, rgb (N, 3, H, W), instance (N, H, W))`` per row.
@@ -131,13 +131,13 @@ def preview_grid(rows: Sequence[tuple[str, Tensor, Tensor]], path: Path, pad: in
     tiles: list[np.ndarray] = []
     for label, rgb, inst in rows:
         n, _, h, w = rgb.shape
-        over = rgb * 0.45 + instance_colours_batch(inst) * 0.55 * (inst > 0)[:, None].float()
-        over = over + rgb * 0.55 * (inst == 0)[:, None].float()
+        tint = rgb * 0.45 + instance_colours_batch(inst) * 0.55 * (inst > 0)[:, None].float()
+        tint = tint + rgb * 0.55 * (inst == 0)[:, None].float()
         strip = torch.ones(3, 2 * h + pad, n * (w + pad) - pad)
         for i in range(n):
             x = i * (w + pad)
             strip[:, :h, x : x + w] = rgb[i]
-            strip[:, h + pad :, x : x + w] = over[i]
+            strip[:, h + pad :, x : x + w] = tint[i]
         arr = (strip.clamp(0, 1) * 255).byte().permute(1, 2, 0).numpy().copy()
         head = np.full((22, arr.shape[1], 3), 255, np.uint8)
         cv2.putText(head, label, (2, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
