@@ -14,8 +14,8 @@ from blindkit.data.datamodule import BlindDataModule
 from blindkit.data.errors import DataError
 from blindkit.data.preview import preview_grid
 from blindkit.data.recipe_data import datamodule_from_recipes
+from blindkit.images import write_png
 from blindkit.recipe import RecipeError
-from blindkit.tasks.base import save_image_grid
 
 __all__ = ["main"]
 
@@ -43,7 +43,7 @@ def main(argv: Sequence[str]) -> int:
         if not isinstance(dm, BlindDataModule):
             p.error(f"the recipe's data is {type(dm).__name__}; preview needs a BlindDataModule")
         grid = preview_grid(dm, args.n, args.seed, train=args.split == "train")
-        path = save_image_grid(grid, Path(args.out))
+        path = write_png(Path(args.out), grid)
     except (DataError, RecipeError, ValueError) as exc:
         print(f"blindkit data preview: error: {exc}", file=sys.stderr)
         return 2

@@ -13,7 +13,7 @@ from torch.utils.data import default_collate
 
 from blindkit.data.datamodule import BlindDataModule
 from blindkit.data.errors import DataError
-from blindkit.tasks.base import make_grid
+from blindkit.images import make_grid
 
 __all__ = ["preview_grid"]
 

@@ -9,7 +9,7 @@ pixel counts), not a NaN.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import torch
 from torch import Tensor
@@ -18,6 +18,8 @@ from blindkit.models.vqvae2 import VQVAE2Encoding
 
 __all__ = [
     "BlindLossTerms",
+    "LossTerms",
+    "VQLossTerms",
     "clean_first_reconstruction_loss",
     "code_agreement_loss",
     "masked_mse",
@@ -164,6 +166,35 @@ def total_loss(l_vq: Tensor, l_s: Tensor, omega: float) -> Tensor:
     return l_vq + omega * l_s
 
 
+class LossTerms(Protocol):
+    """What every task's ``compute_losses`` returns first: a NamedTuple of loss terms.
+
+    ``total`` is the loss back-propagated; :meth:`as_dict` names every term for logging
+    (``"loss"`` for the total) and for the non-finite guard.
+    """
+
+    @property
+    def total(self) -> Tensor:
+        """The loss that is back-propagated."""
+        ...
+
+    def as_dict(self) -> dict[str, Tensor]:
+        """``{"loss": total, ...}`` with log-friendly names."""
+        ...
+
+
+class VQLossTerms(NamedTuple):
+    """The terms of plain VQ-VAE-2 training: L_VQ (eq. 4) = L_r (eq. 2) + gamma_q L_q (eq. 1)."""
+
+    total: Tensor
+    recon: Tensor
+    quant: Tensor
+
+    def as_dict(self) -> dict[str, Tensor]:
+        """``{"loss": total, "loss_r": recon, "loss_q": quant}``."""
+        return {"loss": self.total, "loss_r": self.recon, "loss_q": self.quant}
+
+
 class BlindLossTerms(NamedTuple):
     """Every term of the objective for one step, for logging and the non-finite guard."""
 
@@ -173,7 +204,12 @@ class BlindLossTerms(NamedTuple):
     quant: Tensor
     siamese: Tensor
     latent: Tensor
-    overlay_recon: Tensor
+    siamese_recon: Tensor
+
+    @property
+    def overlay_recon(self) -> Tensor:
+        """Deprecated name of :attr:`siamese_recon` (L_o, eq. 6); "overlay" names O only."""
+        return self.siamese_recon
 
     def as_dict(self) -> dict[str, Tensor]:
         """``{"loss": total, "loss_vq": ..., ...}`` with log-friendly names."""
@@ -184,5 +220,5 @@ class BlindLossTerms(NamedTuple):
             "loss_q": self.quant,
             "loss_s": self.siamese,
             "loss_l": self.latent,
-            "loss_o": self.overlay_recon,
+            "loss_o": self.siamese_recon,
         }

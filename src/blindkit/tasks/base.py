@@ -9,16 +9,25 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import lightning.pytorch as pl
 import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
 
 from blindkit.checkpoint import NET_CONFIG_KEY, TRAIN_SIZE_KEY
 from blindkit.errors import BlindkitError
+from blindkit.images import make_grid, write_png
+from blindkit.losses import LossTerms
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
+from blindkit.optim import OptimizerFactories
 
-__all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "save_image_grid"]
+__all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "make_grid", "save_image_grid"]
+
+
+def save_image_grid(grid: Tensor, path: str | Path) -> Path:
+    """Write a ``(3, H, W)`` grid in ``[0, 1]`` to ``path`` as PNG (the old name, and argument
+    order, of :func:`blindkit.images.write_png`, which does the writing).
+    """
+    return write_png(path, grid)
 
 
 class NonFiniteLossError(BlindkitError, FloatingPointError):
@@ -26,17 +35,23 @@ class NonFiniteLossError(BlindkitError, FloatingPointError):
 
 
 def default_optimizer(params: Any) -> torch.optim.Optimizer:
-    """Adam with lr 3e-4, the optimiser of the paper's VQ-VAE training."""
+    """Adam with lr 3e-4, the optimiser of the paper's VQ-VAE training.
+
+    :meth:`VQTaskBase.default_optimizer`; kept as a function because run configs saved
+    before the one convention (:mod:`blindkit.optim`) name it
+    (``optimizer: blindkit.tasks.default_optimizer``).
+    """
     return torch.optim.Adam(params, lr=3e-4)
 
 
-class VQTaskBase(pl.LightningModule):
+class VQTaskBase(OptimizerFactories):
     """Base of :class:`VQVAETask` and :class:`BlindTask`.
 
     Args:
         net: the :class:`VQVAE2` to train; ``None`` builds one with default sizes.
         gamma_q: weight of L_q in L_VQ (eq. 4).
-        optimizer: a callable from parameters to an optimiser (Adam 3e-4 by default).
+        optimizer: a callable from parameters to an optimiser; ``None`` uses
+            :meth:`default_optimizer`, Adam 3e-4 (:mod:`blindkit.optim`).
         scheduler: optional callable from an optimiser to an LR scheduler.
         gradient_clip_norm: clip the gradient norm at this value unless the Trainer sets its
             own ``gradient_clip_val``; ``None`` disables. Clipping at 1.0 kept the Siamese
@@ -48,7 +63,7 @@ class VQTaskBase(pl.LightningModule):
         self,
         net: VQVAE2 | None = None,
         gamma_q: float = 1.0,
-        optimizer: OptimizerCallable = default_optimizer,
+        optimizer: OptimizerCallable | None = None,
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
         grid_size: int = 8,
@@ -68,11 +83,9 @@ class VQTaskBase(pl.LightningModule):
         self.train_size: tuple[int, int] | None = None
 
     # ----------------------------------------------------------------- optimisation
-    def configure_optimizers(self) -> Any:
-        opt = self.optimizer_factory(self.parameters())
-        if self.scheduler_factory is None:
-            return opt
-        return {"optimizer": opt, "lr_scheduler": self.scheduler_factory(opt)}
+    def default_optimizer(self, params: Any) -> torch.optim.Optimizer:
+        """Adam, lr 3e-4 (the paper's VQ-VAE training): :func:`default_optimizer`."""
+        return default_optimizer(params)
 
     def configure_gradient_clipping(
         self,
@@ -113,6 +126,23 @@ class VQTaskBase(pl.LightningModule):
         if "cuda" in rng and torch.cuda.is_available():
             torch.cuda.set_rng_state_all(rng["cuda"])
 
+    # ----------------------------------------------------------------- the contract
+    def compute_losses(
+        self, batch: Any, update: bool | None = None
+    ) -> tuple[LossTerms, Tensor, VQVAE2Encoding]:
+        """One forward pass: ``(terms, reconstructions, encoding)`` (every task's contract).
+
+        Args:
+            batch: the task's batch (a :class:`~blindkit.batch.BlindBatch` for blinding).
+            update: whether the EMA codebooks update (``None``: in training mode).
+
+        Returns:
+            ``terms``, a NamedTuple of the loss terms (:class:`~blindkit.losses.LossTerms`:
+            ``total`` and ``as_dict()``); the reconstructions of every image the network saw,
+            along the batch axis; and the :class:`~blindkit.models.VQVAE2Encoding`.
+        """
+        raise NotImplementedError(f"{type(self).__name__} must implement compute_losses")
+
     # ----------------------------------------------------------------- guards, logging
     def check_finite(self, terms: dict[str, Tensor]) -> None:
         """Raise :class:`NonFiniteLossError` naming the step and the first bad term."""
@@ -129,28 +159,21 @@ class VQTaskBase(pl.LightningModule):
 
     def log_codebooks(self, enc: VQVAE2Encoding, stage: str) -> None:
         """Log per-level perplexity, usage and dead codes."""
+        train = stage == "train"
         for level, out in (("top", enc.top), ("bottom", enc.bottom)):
-            self.log(
-                f"{stage}/perplexity_{level}",
-                out.perplexity,
-                on_step=stage == "train",
-                on_epoch=stage != "train",
-                sync_dist=stage != "train",
+            health = (
+                ("perplexity", out.perplexity),
+                ("usage", out.usage),
+                ("dead_codes", out.dead_codes.float()),
             )
-            self.log(
-                f"{stage}/usage_{level}",
-                out.usage,
-                on_step=stage == "train",
-                on_epoch=stage != "train",
-                sync_dist=stage != "train",
-            )
-            self.log(
-                f"{stage}/dead_codes_{level}",
-                out.dead_codes.float(),
-                on_step=stage == "train",
-                on_epoch=stage != "train",
-                sync_dist=stage != "train",
-            )
+            for name, value in health:
+                self.log(
+                    f"{stage}/{name}_{level}",
+                    value,
+                    on_step=train,
+                    on_epoch=not train,
+                    sync_dist=not train,
+                )
 
     def log_terms(self, terms: dict[str, Tensor], stage: str, batch_size: int) -> None:
         """Log every loss term under ``stage/``."""
@@ -185,32 +208,4 @@ class VQTaskBase(pl.LightningModule):
         elif logger is not None and hasattr(logger, "log_image"):
             logger.log_image(key=name, images=[grid])
         elif logger is not None and logger.log_dir is not None:
-            save_image_grid(
-                grid, Path(logger.log_dir) / "images" / f"{name}_{self.global_step:07d}.png"
-            )
-
-
-def make_grid(images: Tensor, nrow: int, pad: int = 2) -> Tensor:
-    """Tile ``(N, C, H, W)`` images into a ``(3, H', W')`` grid with ``nrow`` per row."""
-    n, c, h, w = images.shape
-    if c == 1:
-        images = images.expand(n, 3, h, w)
-    ncol = (n + nrow - 1) // nrow
-    grid = torch.ones(3, ncol * (h + pad) + pad, nrow * (w + pad) + pad)
-    for i in range(n):
-        r, q = divmod(i, nrow)
-        y, x = pad + r * (h + pad), pad + q * (w + pad)
-        grid[:, y : y + h, x : x + w] = images[i, :3]
-    return grid
-
-
-def save_image_grid(grid: Tensor, path: str | Path) -> Path:
-    """Write a ``(3, H, W)`` float grid in ``[0, 1]`` to ``path`` as PNG."""
-    import cv2
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    arr = (grid.clamp(0, 1).permute(1, 2, 0).numpy() * 255).round().astype("uint8")
-    if not cv2.imwrite(str(path), cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)):
-        raise OSError(f"could not write image grid to {path}")
-    return path
+            write_png(Path(logger.log_dir) / "images" / f"{name}_{self.global_step:07d}.png", grid)
