@@ -24,8 +24,9 @@ __all__ = ["NonFiniteLossError", "VQTaskBase", "default_optimizer", "make_grid",
 
 
 def save_image_grid(grid: Tensor, path: str | Path) -> Path:
-    """Write a ``(3, H, W)`` grid in ``[0, 1]`` to ``path`` as PNG (the old name, and argument
-    order, of :func:`blindkit.images.write_png`, which does the writing).
+    """Write a ``(3, H, W)`` grid in ``[0, 1]`` to ``path`` as PNG.
+
+    The old name and argument order of :func:`blindkit.images.write_png`, which does the writing.
     """
     return write_png(path, grid)
 
