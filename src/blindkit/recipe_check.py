@@ -5,8 +5,7 @@
 1. the fast key pass of :func:`blindkit.recipe.validate_recipe` (misspelt keys, unknown
    components, with "did you mean");
 2. the types, through the same LightningCLI parser as ``blindkit fit``
-   (:class:`~blindkit.cli.lightning.BlindkitCLI` built with ``run=False``, nothing
-   instantiated). A fragment without a ``model`` or ``data`` (``trainer/cpu``) has each of its
+   (:class:`~blindkit.engine.RecipeCLI`, its components built on the meta device). A fragment without a ``model`` or ``data`` (``trainer/cpu``) has each of its
    sections parsed on its own;
 3. the paths that must exist: init arguments named in :data:`PATH_ARGS` (relative paths are
    taken from the working directory, as ``blindkit fit`` would) and ``ckpt_path``;
@@ -30,17 +29,16 @@ from __future__ import annotations
 import contextlib
 import copy
 import os
-import sys
-import tempfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import lightning.pytorch as pl
-import yaml
 from lightning.pytorch.cli import LightningArgumentParser
 
-from blindkit.recipe import RecipeError, _resolve_class, load_recipe, merge, validate_recipe
+from blindkit.engine import EngineError, Loaded, RecipeCLI, load
+from blindkit.error_lines import build_error, parser_line
+from blindkit.recipe import RecipeError, _resolve_class
 
 __all__ = ["PATH_ARGS", "SAMPLE_FILES", "check_recipe"]
 
@@ -59,59 +57,48 @@ PATH_ARGS: dict[str, str] = {
     "encoder": "file",
 }
 
-#: Keys of ``blindkit fit`` that are not parser arguments of ``BlindkitCLI(run=False)``.
+#: Keys of ``blindkit fit`` that are not parser arguments of a stage-less ``RecipeCLI``.
 _SUBCOMMAND_KEYS = ("ckpt_path", "return_predictions")
 
 
 def _one_line(message: str) -> str:
-    from blindkit.cli.lightning import _one_line as cli_one_line
-
-    # The config reaches the parser as one --config file; the key is named after the colon.
-    return cli_one_line(message).removeprefix('Parser key "config": ')
+    # The config reaches the parser as one object; the key is named after the colon.
+    return parser_line(message).removeprefix('Parser key "config": ')
 
 
 class _CheckParser(LightningArgumentParser):
-    """The CLI's parser, raising :class:`RecipeError` (one line) instead of exiting."""
+    """The engine's parser, raising :class:`RecipeError` (one line) instead of exiting."""
 
     def error(self, message: str, ex: Exception | None = None) -> Any:
         raise RecipeError(_one_line(message))
 
 
-def _parse_with_cli(config: Mapping[str, Any]) -> None:
-    from blindkit.cli.lightning import BlindkitCLI
+class _ParseOnly(RecipeCLI):
+    def instantiate_classes(self) -> None:
+        """Build the components on the meta device.
 
-    class _ParseOnly(BlindkitCLI):
-        def instantiate_classes(self) -> None:
-            """Build the components on the meta device.
+        Constructors check their arguments (sizes, ranges) as ``fit`` would, without memory
+        for weights.
+        """
+        import torch
 
-            Constructors check their arguments (sizes, ranges) as ``fit`` would, without
-            memory for weights.
-            """
-            import torch
-
-            from blindkit.cli.messages import build_error
-
-            try:
-                with torch.device("meta"):
-                    self.parser.instantiate_classes(self.config)
-            except Exception as exc:
-                raise RecipeError(build_error(exc)) from None
-
-    saved = sys.argv
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "merged.yaml"
-        path.write_text(yaml.safe_dump(dict(config), sort_keys=False))
-        sys.argv = sys.argv[:1]  # the arguments are given explicitly
         try:
-            _ParseOnly(
-                args=["--config", str(path)],
-                run=False,
-                parser_class=_CheckParser,
-                save_config_callback=None,
-                seed_everything_default=False,
-            )
-        finally:
-            sys.argv = saved
+            with torch.device("meta"):
+                self.parser.instantiate_classes(self.config)
+        except Exception as exc:
+            raise RecipeError(build_error(exc)) from None
+
+    def after_instantiate_classes(self) -> None:
+        """Nothing was built for real: no checkpoint callback to set up."""
+
+
+def _parse_with_cli(config: Mapping[str, Any]) -> None:
+    """Parse (and build on the meta device) through the engine's LightningCLI, as ``fit`` does."""
+    loaded = Loaded([dict(config)], {}, dict(config), "")  # the caller names the recipe
+    try:
+        _ParseOnly(loaded, None, save_config_callback=None, seed_everything_default=False)
+    except EngineError as exc:
+        raise RecipeError(str(exc)) from None
 
 
 def _parse_sections(config: Mapping[str, Any]) -> None:
@@ -286,11 +273,8 @@ def check_recipe(recipes: Sequence[str | Path]) -> list[str]:
         RecipeError: the first problem, one line naming the recipe and the key.
     """
     source = " + ".join(str(r) for r in recipes)
-    merged: dict[str, Any] = {}
-    for r in recipes:
-        merged = merge(merged, load_recipe(r))
     notes: list[str] = []
-    validate_recipe(merged, source=source, notes=notes)
+    merged = load(recipes, notes=notes).merged
     seed = merged.get("seed_everything")
     if seed is not None and not isinstance(seed, (bool, int)):
         raise RecipeError(f"{source}: seed_everything: expected an int or a bool, got {seed!r}")

@@ -12,7 +12,7 @@ runs its code. blindkit imports, on behalf of a recipe, only
   :func:`allow_import`).
 
 Anything else is refused with one line *before* it is imported. A checkpoint never chooses
-what is imported (see :mod:`blindkit.cli.resume`).
+what is imported (see :mod:`blindkit.resume`).
 
 Example:
     >>> import_refusal("blindkit.models.VQVAE2") is None

@@ -111,7 +111,7 @@ def test_unusable_out_is_one_line(tmp_path, capsys) -> None:
 def test_an_interrupted_training_stops_the_chain(tmp_path, capsys, monkeypatch) -> None:
     import blindkit.experiments.quickstart as qs
 
-    def stopped_early(name, configs, root, extra, log):  # what a SIGTERM-ed fit leaves
+    def stopped_early(name, recipes, overrides, root, log):  # what a SIGTERM-ed fit leaves
         return root / "epoch=0-step=1.ckpt", 1
 
     monkeypatch.setattr(qs, "fit", stopped_early)

@@ -12,7 +12,6 @@ it: nothing is skipped.
 from __future__ import annotations
 
 import copy
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -252,9 +251,8 @@ def test_recipe_validates_and_runs_two_steps(
     tmp_path: Path,
     carpark_root: Path,
     encoder_ckpt: Path,
-    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from blindkit.cli.lightning import BlindkitCLI
+    from blindkit import engine
 
     config = _complete(load_recipe(name))
     tiny = Tinifier(tmp_path, carpark_root, encoder_ckpt)
@@ -264,11 +262,9 @@ def test_recipe_validates_and_runs_two_steps(
     path = tmp_path / "tiny.yaml"
     path.write_text(yaml.safe_dump({"blindkit_recipe": 1, **config}, sort_keys=False))
     check_recipe([path])  # what `blindkit recipe validate` runs: types, paths, class names
-    monkeypatch.setattr(sys, "argv", sys.argv[:1])
-    # run=False builds one parser instead of four subcommand parsers; the fit is the same.
-    cli = BlindkitCLI(args=["--config", str(path)], run=False, save_config_callback=None)
-    cli.trainer.fit(cli.model, cli.datamodule)
-    assert cli.trainer.global_step == 2
+    built = engine.build([path], save_config=False)  # what `blindkit fit` builds
+    built.trainer.fit(built.model, built.datamodule)
+    assert built.trainer.global_step == 2
 
 
 def test_a_downstream_head_is_scored_with_blindkit_test(

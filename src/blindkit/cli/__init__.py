@@ -1,6 +1,6 @@
 """The ``blindkit`` console script.
 
-``fit``, ``validate``, ``test`` and ``predict`` go to :class:`BlindkitCLI` (LightningCLI);
+``fit``, ``validate``, ``test`` and ``predict`` go to :mod:`blindkit.engine` (LightningCLI);
 the other commands are small argparse programs listed in :data:`COMMANDS`. Plugins (declared
 entry points, ``--plugins PATH`` and ``BLINDKIT_PLUGINS``) are imported before anything
 parses, so their short names resolve in recipes.
@@ -162,16 +162,9 @@ def _run(args: list[str]) -> int:
         return 0
     command = args[0]
     if command in LIGHTNING_COMMANDS:
-        from blindkit.cli.lightning import BlindkitCLI
+        from blindkit.cli.lightning import main as run_stage
 
-        saved, sys.argv = sys.argv, sys.argv[:1]  # args are passed explicitly
-        try:
-            BlindkitCLI(args=args)
-        except SystemExit as exc:
-            return exc.code if isinstance(exc.code, int) else 0 if exc.code is None else 2
-        finally:
-            sys.argv = saved
-        return 0
+        return run_stage(args)
     if command not in COMMANDS or not _available(COMMANDS[command][0]):
         print(f"blindkit: error: unknown command {command!r}\n\n{_usage()}", file=sys.stderr)
         return 2

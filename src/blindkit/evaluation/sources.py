@@ -114,37 +114,23 @@ def recipe_sources(
     Raises:
         EvaluationError: the recipe has no ``data`` node or it cannot be built.
     """
-    import lightning.pytorch as pl
-    from jsonargparse import ArgumentParser
-
-    from blindkit.recipe import RecipeError, load_recipe, validate_recipe
+    from blindkit.engine import EngineError, build_datamodule
+    from blindkit.recipe import RecipeError
     from blindkit.registry import load_plugins
 
     load_plugins()
     try:
-        cfg = load_recipe(config)
-        validate_recipe(cfg, source=str(config))
-    except RecipeError as exc:
+        dm = build_datamodule([config])
+    except (RecipeError, EngineError) as exc:
         raise EvaluationError(str(exc)) from None
-    node = cfg.get("data")
-    if not isinstance(node, dict):
-        raise EvaluationError(f"{config}: the recipe has no 'data' node to evaluate on")
-    parser = ArgumentParser(exit_on_error=False)
-    parser.add_argument("--data", type=pl.LightningDataModule)
-    try:
-        ns = parser.parse_object({"data": node})
-        init = (
-            parser.instantiate(ns)
-            if hasattr(parser, "instantiate")
-            else parser.instantiate_classes(ns)
-        )
-    except Exception as exc:
-        raise EvaluationError(f"{config}: cannot build 'data': {exc}") from exc
-    dm: pl.LightningDataModule = init.data
     dm.prepare_data()
     dm.setup("validate")
     loader = dm.val_dataloader()
-    first = next(iter(loader))
+    first = next(iter(loader), None)
+    if first is None:
+        raise EvaluationError(
+            f"{config}: the recipe's validation data is empty (its held-out split holds no image)"
+        )
     size = [int(v) for v in first["image"].shape[-2:]] if "image" in first else [0, 0]
     compose = None
     make_pairs = getattr(dm, "compose", None)

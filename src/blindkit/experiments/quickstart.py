@@ -5,11 +5,12 @@ The chain (each stage reuses what a previous run left in ``--out`` when it still
 1. *Data* (:mod:`blindkit.sim.carpark`): a pretraining split of Siamese car-park views (the
    same view rendered without and with parked cars) written as PNGs plus COCO instances of
    the cars, and a held-out split rendered from another seed (other cars, light and lamps).
-2. *Training* through ``blindkit fit`` (the LightningCLI) with ``recipes/quickstart.yaml``:
-   the pretraining split is read back by :class:`~blindkit.data.CocoInstances` exactly as real
-   data (cars cut out of the frames with cars, pasted onto the car-free frames); a car-blind
+2. *Training* through :func:`blindkit.engine.fit` (the same LightningCLI as ``blindkit fit``)
+   with the preset's recipe (``recipes/quickstart.yaml``, or one composing it): the pretraining
+   split is read back by :class:`~blindkit.data.CocoInstances` exactly as real data (cars cut
+   out of the frames with cars, pasted onto the car-free frames); a car-blind
    :class:`~blindkit.tasks.BlindTask`, then the non-blind :class:`~blindkit.tasks.VQVAETask`
-   trained identically (the same recipe with ``--model vqvae``: network, steps, batches, seed).
+   trained identically (the override ``model: vqvae``: network, steps, batches, seed kept).
 3. *Overlay set* (:func:`blindkit.data.overlay_set_cli.make_overlay_set`): fixed samples made
    only from the held-out split, one pasted car each.
 4. *Evaluation* (:func:`blindkit.evaluation.evaluate`) against identity, Telea and
@@ -25,7 +26,7 @@ import shutil
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -50,16 +51,15 @@ class Preset:
 
     Args:
         name: the preset's name.
-        size: side of the rendered frames in pixels (the recipe's ``image_size`` must match or
-            be set in ``recipe``).
+        size: side of the rendered frames in pixels (the recipe's ``image_size`` must match).
         floors: storeys of the car park.
         pretrain_pairs: Siamese views of the pretraining split.
         pretrain_days: days (car layouts and light) of the pretraining split.
         eval_pairs: rendered views of the held-out split.
         overlay_set_n: samples of the fixed overlay set.
         eval_batch: images per forward pass in evaluation.
-        recipe: a recipe fragment merged after ``recipes/quickstart.yaml`` (empty: the recipe
-            as shipped).
+        recipe: the recipe both trainings run (a shipped name or a file); it is
+            ``recipes/quickstart.yaml`` or composes it, and the run adds the split's paths.
     """
 
     name: str
@@ -70,49 +70,31 @@ class Preset:
     eval_pairs: int
     overlay_set_n: int
     eval_batch: int = 32
-    recipe: dict[str, Any] = field(default_factory=dict)
+    recipe: str = RECIPE
 
 
 PRESETS: dict[str, Preset] = {
     # About ten minutes on a 2-core CPU: 64 px, the recipe as shipped.
-    "default": Preset("default", 64, 3, 800, 4, 160, 200),
-    # Seconds: every stage with tiny sizes, for the tests.
+    "default": Preset(
+        name="default",
+        size=64,
+        floors=3,
+        pretrain_pairs=800,
+        pretrain_days=4,
+        eval_pairs=160,
+        overlay_set_n=200,
+    ),
+    # Seconds: every stage with tiny sizes, for the tests (recipes/experiments/quickstart_tiny.yaml).
     "tiny": Preset(
-        "tiny",
-        32,
-        2,
-        24,
-        2,
-        16,
-        8,
+        name="tiny",
+        size=32,
+        floors=2,
+        pretrain_pairs=24,
+        pretrain_days=2,
+        eval_pairs=16,
+        overlay_set_n=8,
         eval_batch=8,
-        recipe={
-            "trainer": {
-                "max_steps": 4,
-                "limit_val_batches": 1,
-                "check_val_every_n_epoch": 1,
-                "enable_progress_bar": False,
-            },
-            "model": {
-                "class_path": "blind",
-                "init_args": {
-                    "net": {
-                        "class_path": "vqvae2",
-                        "init_args": {
-                            "channels": 16,
-                            "res_blocks": 1,
-                            "res_channels": 8,
-                            "embed_dim": 8,
-                            "num_codes": 16,
-                        },
-                    }
-                },
-            },
-            "data": {
-                "class_path": "blind-pairs",
-                "init_args": {"image_size": 32, "batch_size": 4, "cutout_size": 32},
-            },
-        },
+        recipe="experiments/quickstart_tiny",
     ),
 }
 
@@ -172,35 +154,48 @@ def make_data(
     return {k: v / "pretrain" for k, v in roots.items()}, rendered
 
 
-def data_fragment(split: Path, min_area: float) -> dict[str, Any]:
+def data_fragment(
+    split: Path, min_area: float, held_out_fraction: float | None = None
+) -> dict[str, Any]:
     """The recipe fragment whose ``data.sources`` read one rendered split as real data.
 
     The split's ``instances.json`` lists the frames with cars (their car instances give the
     cut-outs and the natural images) and, without annotations, their car-free twins in
     ``clean/`` (the backgrounds): one ``coco`` source, as for a real COCO folder.
+
+    Args:
+        split: the rendered split's folder.
+        min_area: the smallest car cut out, in pixels.
+        held_out_fraction: when given, the fraction of images held out (``1.0``: every image,
+            for an overlay set made from a held-out rendering).
     """
-    return {
-        "data": {
-            "class_path": "blind-pairs",
-            "init_args": {
-                "sources": [
-                    {
-                        "class_path": "coco",
-                        "init_args": {
-                            "annotation_file": str(split / "instances.json"),
-                            "image_dir": str(split),
-                            "min_area": min_area,
-                            "min_visibility": 0.5,
-                            "name": "carpark",
-                        },
-                    }
-                ]
-            },
-        }
+    init: dict[str, Any] = {
+        "sources": [
+            {
+                "class_path": "coco",
+                "init_args": {
+                    "annotation_file": str(split / "instances.json"),
+                    "image_dir": str(split),
+                    "min_area": min_area,
+                    "min_visibility": 0.5,
+                    "name": "carpark",
+                },
+            }
+        ]
     }
+    if held_out_fraction is not None:
+        init["held_out"] = {
+            "class_path": "blindkit.data.source.HeldOutSplit",
+            "init_args": {"fraction": held_out_fraction},
+        }
+    return {"data": {"class_path": "blind-pairs", "init_args": init}}
 
 
-def _write_yaml(path: Path, doc: dict[str, Any], comment: str) -> Path:
+def write_record(path: Path, doc: dict[str, Any], comment: str) -> Path:
+    """Write a recipe fragment the run used, for the record (``blindkit fit --config`` takes it).
+
+    The run hands ``doc`` itself to :mod:`blindkit.engine`; nothing reads the file back.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     text = yaml.safe_dump({"blindkit_recipe": 1, **doc}, sort_keys=False)
     path.write_text(f"# {comment}\n{text}")
@@ -209,55 +204,53 @@ def _write_yaml(path: Path, doc: dict[str, Any], comment: str) -> Path:
 
 # --------------------------------------------------------------------------- training
 def fit(
-    name: str, configs: Sequence[Path], root: Path, extra: Sequence[str], log: _Log
+    name: str,
+    recipes: Sequence[str | dict[str, Any]],
+    overrides: dict[str, Any],
+    root: Path,
+    log: _Log,
 ) -> tuple[Path, int]:
-    """Run ``blindkit fit --config quickstart --config ...``; returns the checkpoint and its step.
+    """Train through :func:`blindkit.engine.fit`; returns the checkpoint and its step.
 
-    ``root`` (the run's ``default_root_dir``) is emptied first, so the checkpoint found under it
-    is this run's.
+    ``root`` (the run's ``default_root_dir``) is emptied first, so the checkpoint is this run's.
+
+    Raises:
+        QuickstartError: the recipes do not build or the training failed (names why).
     """
+    from blindkit import engine
     from blindkit.checkpoint import load_checkpoint
-    from blindkit.cli import main as blindkit_main
 
     if root.exists():
         shutil.rmtree(root)
-    argv = ["fit", "--config", RECIPE]
-    for c in configs:
-        argv += ["--config", str(c)]
-    argv += ["--trainer.default_root_dir", str(root), *extra]
-    log(f"training the {name} encoder: blindkit {' '.join(argv)}")
-    code = blindkit_main(argv)
-    ckpts = sorted(root.rglob("*.ckpt"), key=lambda q: q.stat().st_mtime)
-    if code != 0 or not ckpts:
-        raise QuickstartError(
-            f"training the {name} encoder failed (exit status {code}, {len(ckpts)} checkpoints "
-            f"under {root}); the lines above say why"
-        )
-    return ckpts[-1], int(load_checkpoint(ckpts[-1]).get("global_step", -1))
+    overrides = {**overrides, "trainer.default_root_dir": str(root)}
+    shown = [r if isinstance(r, str) else "(split paths)" for r in recipes]
+    log(f"training the {name} encoder: {' + '.join(shown)}, {overrides}")
+    try:
+        ckpt = engine.fit(recipes, overrides)
+    except BlindkitError as exc:
+        raise QuickstartError(f"training the {name} encoder failed: {exc}") from exc
+    return ckpt, int(load_checkpoint(ckpt).get("global_step", -1))
 
 
-def recipe_max_steps(configs: Sequence[Path]) -> int | None:
-    """``trainer.max_steps`` of ``recipes/quickstart.yaml`` merged with ``configs``."""
-    from blindkit.recipe import load_recipe, merge
+def recipe_max_steps(recipes: Sequence[str | dict[str, Any]]) -> int | None:
+    """``trainer.max_steps`` of the recipes merged."""
+    from blindkit.engine import load
 
-    merged: dict[str, Any] = {}
-    for r in [RECIPE, *map(str, configs)]:
-        merged = merge(merged, load_recipe(r))
-    steps = (merged.get("trainer") or {}).get("max_steps")
+    steps = (load(recipes).merged.get("trainer") or {}).get("max_steps")
     return None if steps is None or int(steps) < 0 else int(steps)
 
 
-def _recipe_min_area() -> float:
+def _recipe_min_area(recipe: str = RECIPE) -> float:
     """``min_area`` of the recipe's first source (the smallest car cut out, at 64 px)."""
     from blindkit.recipe import load_recipe
 
     try:
         return float(
-            load_recipe(RECIPE)["data"]["init_args"]["sources"][0]["init_args"]["min_area"]
+            load_recipe(recipe)["data"]["init_args"]["sources"][0]["init_args"]["min_area"]
         )
     except (KeyError, IndexError, TypeError) as exc:
         raise QuickstartError(
-            f"recipes/{RECIPE}.yaml: data.init_args.sources[0].init_args.min_area is missing"
+            f"{recipe}: data.init_args.sources[0].init_args.min_area is missing"
         ) from exc
 
 
@@ -291,8 +284,7 @@ def _run(out: Path, p: Preset, seed: int, force_data: bool) -> dict[str, Any]:
     from blindkit.data.datamodule import BlindDataModule
     from blindkit.data.overlay_set import OverlaySet
     from blindkit.data.overlay_set_cli import make_overlay_set
-    from blindkit.data.recipe_data import datamodule_from_recipes
-    from blindkit.data.source import HeldOutSplit
+    from blindkit.engine import build_datamodule
     from blindkit.evaluation import evaluate
 
     log, cpu0 = _Log(), time.process_time()
@@ -305,23 +297,21 @@ def _run(out: Path, p: Preset, seed: int, force_data: bool) -> dict[str, Any]:
     s = time.perf_counter()
     splits, rendered_now = make_data(out, p, seed, force_data, log)
     stage("data", s)
-    min_area = _recipe_min_area() * (p.size / 64) ** 2  # the recipe's value is for 64 px frames
-    preset_cfg = (
-        [_write_yaml(out / "recipe_preset.yaml", p.recipe, f"preset {p.name}")] if p.recipe else []
-    )
-    train_cfg = _write_yaml(
+    min_area = _recipe_min_area(p.recipe) * (p.size / 64) ** 2  # the recipe's is for 64 px
+    train_data = data_fragment(splits["train"], min_area)
+    train_cfg = write_record(
         out / "recipe_train.yaml",
-        data_fragment(splits["train"], min_area),
+        train_data,
         "the pretraining split, written by blindkit experiment quickstart",
     )
-    configs = [*preset_cfg, train_cfg]
-    extra = ["--seed_everything", str(seed)]
+    recipes: list[str | dict[str, Any]] = [p.recipe, train_data]
     ckpts: dict[str, Path] = {}
     steps: dict[str, int] = {}
-    want = recipe_max_steps(configs)
-    for name, model in (("blind", []), ("nonblind", ["--model", "vqvae"])):
+    want = recipe_max_steps(recipes)
+    for name, model in (("blind", {}), ("nonblind", {"model": "vqvae"})):
         s = time.perf_counter()
-        ckpts[name], steps[name] = fit(name, configs, out / "train" / name, [*model, *extra], log)
+        overrides = {**model, "seed_everything": seed}
+        ckpts[name], steps[name] = fit(name, recipes, overrides, out / "train" / name, log)
         stage(f"train_{name}", s)
         log(
             f"{name} checkpoint: {ckpts[name]}, step {steps[name]} ({timings[f'train_{name}']:.0f} s)"
@@ -334,15 +324,15 @@ def _run(out: Path, p: Preset, seed: int, force_data: bool) -> dict[str, Any]:
 
     s = time.perf_counter()
     set_dir = out / "overlay_set"
-    held = _write_yaml(
+    held_data = data_fragment(splits["heldout"], min_area, held_out_fraction=1.0)
+    write_record(
         out / "recipe_heldout.yaml",
-        data_fragment(splits["heldout"], min_area),
-        "the held-out split, written by blindkit experiment quickstart",
+        held_data,
+        "the held-out split (every image held out), written by blindkit experiment quickstart",
     )
-    dm = datamodule_from_recipes([RECIPE, *map(str, preset_cfg), str(held)])
+    dm = build_datamodule([p.recipe, held_data])
     if not isinstance(dm, BlindDataModule):
         raise QuickstartError(f"the recipe's data is {type(dm).__name__}, not a BlindDataModule")
-    dm.held_out = HeldOutSplit(fraction=1.0)  # every image of the held-out split
     if "heldout" not in rendered_now and _set_ok(set_dir, p.overlay_set_n, seed, dm.size):
         log(f"reusing the overlay set in {set_dir}")
     else:
@@ -369,13 +359,13 @@ def _run(out: Path, p: Preset, seed: int, force_data: bool) -> dict[str, Any]:
     timings["total"] = round(time.perf_counter() - log.t0, 1)
     timings["cpu"] = round(time.process_time() - cpu0, 1)  # what one free core would take
     summary = {
-        "preset": {k: v for k, v in asdict(p).items() if k != "recipe"},
+        "preset": asdict(p),
         "seed": seed,
         "threads": torch.get_num_threads(),
         "timings_s": timings,
         "checkpoints": {k: str(v) for k, v in ckpts.items()},
         "steps": steps,
-        "configs": [str(c) for c in configs],
+        "configs": [p.recipe, str(train_cfg)],
         "overlay_set": str(set_dir),
         "overlay_set_images": len(OverlaySet(set_dir)),
         "headline": headline(metrics),
