@@ -2,8 +2,8 @@
 
 For each dataset it trains the non-blind baseline (:class:`~blindkit.tasks.VQVAETask`) and
 each named blind variant (:class:`~blindkit.tasks.BlindTask` with other arguments) at an equal
-budget — the same network, steps, batches and seed, through ``blindkit fit`` and the shipped
-recipes — and scores every one on held-out data with :func:`blindkit.evaluation.evaluate`:
+budget — the same network, steps, batches and seed, through :func:`blindkit.engine.fit` and
+the shipped recipes — and scores every one on held-out data with :func:`blindkit.evaluation.evaluate`:
 
 * ``carpark``: the car-park simulator's Siamese pairs (the same view rendered without and
   with cars; ``recipes/quickstart.yaml``), scored on held-out *rendered* pairs (another seed:
@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-import yaml
 
 from blindkit.errors import BlindkitError
 from blindkit.experiments.blindness_config import DATASETS, PRESETS, VARIANTS, BlindnessPreset
@@ -57,13 +56,6 @@ class _Log:
 
     def __call__(self, msg: str) -> None:
         print(f"[blindness {time.perf_counter() - self.t0:7.1f}s] {msg}", flush=True)
-
-
-def _write_yaml(path: Path, doc: dict[str, Any], comment: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = yaml.safe_dump({"blindkit_recipe": 1, **doc}, sort_keys=False)
-    path.write_text(f"# {comment}\n{text}")
-    return path
 
 
 def _preset_fragment(p: BlindnessPreset, dataset: str) -> dict[str, Any]:
@@ -105,11 +97,18 @@ def _coco_fragment(root: Path) -> dict[str, Any]:
 
 @dataclass
 class _Dataset:
-    """What one dataset needs: its training configs and its held-out evaluation sets."""
+    """What one dataset needs: its training recipes and its held-out evaluation sets.
+
+    Attributes:
+        name: the dataset.
+        base: its shipped recipe.
+        fragments: recipe fragments merged after ``base`` (preset sizes, data paths).
+        eval_sets: evaluation set name -> folder.
+    """
 
     name: str
     base: str
-    configs: list[Path]
+    fragments: list[dict[str, Any]]
     eval_sets: dict[str, Path]
 
 
@@ -118,12 +117,13 @@ def _prepare(
 ) -> _Dataset:
     from blindkit.data.datamodule import BlindDataModule
     from blindkit.data.overlay_set_cli import make_overlay_set
-    from blindkit.data.recipe_data import datamodule_from_recipes
+    from blindkit.engine import build_datamodule
     from blindkit.experiments import quickstart as qs
 
     base, sets = DATASETS[name]
     root = out / name
-    configs = [_write_yaml(root / "recipe_preset.yaml", _preset_fragment(p, name), p.name)]
+    fragments = [_preset_fragment(p, name)]
+    qs.write_record(root / "recipe_preset.yaml", fragments[0], p.name)
     held_frag: dict[str, Any]
     eval_sets: dict[str, Path] = {}
     if name == "carpark":
@@ -138,12 +138,8 @@ def _prepare(
         )
         splits, _ = qs.make_data(root, qp, seed, False, qs._Log())
         min_area = qs._recipe_min_area() * (p.image_size / 64) ** 2
-        configs.append(
-            _write_yaml(
-                root / "recipe_train.yaml", qs.data_fragment(splits["train"], min_area), "train"
-            )
-        )
-        held_frag = qs.data_fragment(splits["heldout"], min_area)
+        fragments.append(qs.data_fragment(splits["train"], min_area))
+        held_frag = qs.data_fragment(splits["heldout"], min_area, held_out_fraction=1.0)
         eval_sets["rendered"] = splits["heldout"]
     else:
         if not (coco_root / "annotations" / "instances_train2017.json").is_file():
@@ -151,35 +147,30 @@ def _prepare(
                 f"{coco_root}: no annotations/instances_train2017.json (COCO128 for {name}); "
                 "pass --coco-root or leave the dataset out with --datasets"
             )
-        frag = _coco_fragment(coco_root)
-        configs.append(_write_yaml(root / "recipe_data.yaml", frag, "COCO128 paths"))
-        held_frag = frag
-    held_frag = json.loads(json.dumps(held_frag))
-    init = held_frag["data"].setdefault("init_args", {})
-    if name == "carpark":  # every image of the held-out rendering
-        init["held_out"] = {
-            "class_path": "blindkit.data.source.HeldOutSplit",
-            "init_args": {"fraction": 1.0},
-        }
-    init.update(image_size=p.image_size, num_workers=0, persistent_workers=False)
-    held = _write_yaml(root / "recipe_heldout.yaml", held_frag, "the held-out images")
+        fragments.append(_coco_fragment(coco_root))
+        held_frag = json.loads(json.dumps(fragments[-1]))
+    held_frag["data"].setdefault("init_args", {}).update(
+        image_size=p.image_size, num_workers=0, persistent_workers=False
+    )
+    qs.write_record(root / "recipe_data.yaml", fragments[-1], "the training data")
+    qs.write_record(root / "recipe_heldout.yaml", held_frag, "the held-out images")
     set_dir = root / "overlay_set"
     if not (set_dir / "manifest.json").is_file():
-        dm = datamodule_from_recipes([base, str(held)])
+        dm = build_datamodule([base, held_frag])
         if not isinstance(dm, BlindDataModule):
             raise BlindnessError(f"{base}: the data is {type(dm).__name__}, not blind pairs")
         log(f"{name}: writing a fixed overlay set of {p.overlay_set_n} held-out samples")
         make_overlay_set(dm, set_dir, p.overlay_set_n, seed, overwrite=True)
     if "pasted" in sets:
         eval_sets["pasted"] = set_dir
-    return _Dataset(name, base, configs, eval_sets)
+    return _Dataset(name, base, fragments, eval_sets)
 
 
 def _fit(
     ds: _Dataset,
     label: str,
-    model_args: list[str],
-    extra_cfg: list[Path],
+    overrides: dict[str, Any],
+    variant: dict[str, Any],
     root: Path,
     seed: int,
     force: bool,
@@ -188,19 +179,19 @@ def _fit(
 ) -> tuple[Path, float] | None:
     """Train once (or reuse ``root``'s finished run); returns the checkpoint and wall seconds.
 
-    With ``train=False`` a run that is not already finished is skipped (``None``).
+    Trains through :func:`blindkit.engine.fit` with the dataset's recipes, the ``variant``
+    fragment and ``overrides``. With ``train=False`` a run that is not already finished is
+    skipped (``None``).
     """
-    from blindkit.cli import main as blindkit_main
+    from blindkit import engine
 
     done = root / "done.json"
-    argv = ["fit", "--config", ds.base]
-    for c in [*ds.configs, *extra_cfg]:
-        argv += ["--config", str(c)]
-    argv += model_args
-    argv += ["--seed_everything", str(seed), "--trainer.default_root_dir", str(root)]
+    recipes: list[str | dict[str, Any]] = [ds.base, *ds.fragments, *([variant] if variant else [])]
+    overrides = {**overrides, "seed_everything": seed, "trainer.default_root_dir": str(root)}
+    what = json.loads(json.dumps({"recipes": recipes, "overrides": overrides}))
     if done.is_file() and not force:
         info = json.loads(done.read_text())
-        if info.get("argv") == argv and Path(info["ckpt"]).is_file():
+        if info.get("run") == what and Path(info["ckpt"]).is_file():
             log(f"{ds.name}: reusing {label} (seed {seed}) from {root}")
             return Path(info["ckpt"]), float(info["wall_s"])
     if not train:
@@ -208,20 +199,17 @@ def _fit(
         return None
     if root.exists():
         shutil.rmtree(root)
-    log(f"{ds.name}: training {label} (seed {seed}): blindkit {' '.join(argv)}")
+    log(f"{ds.name}: training {label} (seed {seed}): {ds.base} + fragments, {overrides}")
     t0 = time.perf_counter()
-    code = blindkit_main(argv)
+    try:
+        ckpt = engine.fit(recipes, overrides)
+    except BlindkitError as exc:
+        raise BlindnessError(f"{ds.name}: training {label} failed: {exc}") from exc
     wall = time.perf_counter() - t0
-    ckpts = sorted(root.rglob("last.ckpt")) or sorted(root.rglob("*.ckpt"))
-    if code != 0 or not ckpts:
-        raise BlindnessError(
-            f"{ds.name}: training {label} failed (exit status {code}, {len(ckpts)} checkpoints "
-            f"under {root}); the lines above say why"
-        )
     root.mkdir(parents=True, exist_ok=True)
-    done.write_text(json.dumps({"argv": argv, "ckpt": str(ckpts[-1]), "wall_s": wall}))
-    log(f"{ds.name}: {label} (seed {seed}) trained in {wall:.0f} s: {ckpts[-1]}")
-    return ckpts[-1], wall
+    done.write_text(json.dumps({"run": what, "ckpt": str(ckpt), "wall_s": wall}))
+    log(f"{ds.name}: {label} (seed {seed}) trained in {wall:.0f} s: {ckpt}")
+    return ckpt, wall
 
 
 def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
@@ -305,6 +293,7 @@ def run_blindness(
         BlindnessError: an unknown name, missing data or a failed training.
     """
     from blindkit.evaluation import evaluate
+    from blindkit.experiments import quickstart as qs
     from blindkit.experiments.blindness_report import save_picture, write_results
 
     for v in variants:
@@ -336,8 +325,8 @@ def run_blindness(
                     _fit(
                         ds,
                         "nonblind",
-                        ["--model", "vqvae"],
-                        [],
+                        {"model": "vqvae"},
+                        {},
                         out / name / "train" / f"nonblind_s{seed}",
                         seed,
                         force,
@@ -346,13 +335,12 @@ def run_blindness(
                     )
                 )
             for v in variants:
-                cfg = _write_yaml(
-                    out / name / f"variant_{v}.yaml",
-                    {"model": {"init_args": VARIANTS[v][1]}} if VARIANTS[v][1] else {},
-                    f"variant {v}: {VARIANTS[v][0]}",
+                frag = {"model": {"init_args": VARIANTS[v][1]}} if VARIANTS[v][1] else {}
+                qs.write_record(
+                    out / name / f"variant_{v}.yaml", frag, f"variant {v}: {VARIANTS[v][0]}"
                 )
                 runs[v] = [
-                    _fit(ds, v, [], [cfg], out / name / "train" / f"{v}_s{s}", s, force, log, train)
+                    _fit(ds, v, {}, frag, out / name / "train" / f"{v}_s{s}", s, force, log, train)
                     for s in range(seeds)
                 ]
             for set_name, set_dir in ds.eval_sets.items():
