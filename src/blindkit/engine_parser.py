@@ -90,13 +90,20 @@ def _check_flag_import(arg: str, previous: str) -> None:
 
 
 def _resolve_args(args: Sequence[str]) -> list[str]:
-    """Command-line arguments with ``--model blind``-style short names resolved (and trusted)."""
+    """Command-line arguments with ``--model blind``-style short names resolved (and trusted).
+
+    Raises:
+        EngineError: a ``--config`` among them (recipes are read by the engine, through the
+            trust model; give them as recipes), or an import :mod:`blindkit.trust` refuses.
+    """
     out: list[str] = []
     flags = tuple(f"--{k}" for k in CLASS_KEYS)
     for i, arg in enumerate(args):
         previous = args[i - 1] if i else ""
-        _check_flag_import(arg, previous)
         flag, eq, value = arg.partition("=")
+        if flag in ("--config", "-c"):
+            raise EngineError(f"{flag}: give recipes as recipes, not as --config arguments")
+        _check_flag_import(arg, previous)
         if eq and flag in flags:
             arg = f"{flag}={REGISTRY.resolve_class_path(value)}"
         elif previous in flags and not arg.startswith("-"):

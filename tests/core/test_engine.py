@@ -93,6 +93,8 @@ def test_overrides_and_mapping_recipes_go_through_the_trust_model() -> None:
         engine.build([TINY, {"data": {"class_path": "os.system"}}])
     with pytest.raises(engine.EngineError, match=r"--model: 'os.system' is not imported"):
         engine.build([TINY], args=["--model", "os.system"])
+    with pytest.raises(engine.EngineError, match=r"--config: give recipes as recipes"):
+        engine.build([], args=["--config", TINY])  # would skip load_recipe's checks
 
 
 def test_recipes_reach_the_parser_as_objects(monkeypatch: pytest.MonkeyPatch) -> None:
