@@ -81,7 +81,8 @@ __all__ = [
 #: The stages :func:`run` runs (the ``Trainer`` methods of the same names).
 STAGES = ("fit", "validate", "test", "predict")
 
-#: Recipes: file paths, shipped recipe names, or mappings (a recipe's content, already read).
+#: Recipes: file paths, shipped recipe names, or mappings (a recipe's sections, as a file holds
+#: them without ``blindkit_recipe`` and ``compose``; short names resolved, imports checked).
 Recipes = Sequence["str | Path | Mapping[str, Any]"]
 
 

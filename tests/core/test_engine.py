@@ -40,6 +40,7 @@ def test_recipes_and_overrides_become_the_objects(tmp_path: Path) -> None:
     assert data["train_length"] == 32  # the recipe's, untouched
     assert built.trainer.max_steps == 3 and built.stage == "fit"
     assert built.cli.config["seed_everything"] == 5
+    assert later == {"data": {"init_args": {"val_length": 4}}}  # the caller's mapping, unchanged
 
 
 def test_a_new_model_class_keeps_the_recipes_network(tmp_path: Path) -> None:
