@@ -14,12 +14,9 @@ from pathlib import Path
 
 from blindkit import engine
 
-__all__ = ["BlindkitCLI", "main", "split_configs"]
+__all__ = ["main", "split_configs"]
 
 _CONFIG_FLAGS = ("--config", "-c")
-
-#: The LightningCLI behind the commands (kept under its old name).
-BlindkitCLI = engine.RecipeCLI
 
 
 def split_configs(args: Sequence[str]) -> tuple[list[str], list[str]]:
