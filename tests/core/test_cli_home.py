@@ -55,15 +55,6 @@ def test_no_command_line_code_outside_cli() -> None:
         pytest.fail(f"command-line code outside blindkit.cli (move it to cli/): {outside}")
 
 
-#: Library modules that still call the command line (issue 12, item 1 removes them: the
-#: experiments and ``recipe validate`` then go through ``blindkit.engine``). Never add to it.
-STILL_CALL_THE_CLI = {
-    "blindkit.experiments.blindness",
-    "blindkit.experiments.quickstart",
-    "blindkit.recipe_check",
-}
-
-
 def _imports_cli(file: Path) -> bool:
     for node in ast.walk(ast.parse(file.read_text(), str(file))):
         if isinstance(node, ast.Import):
@@ -84,7 +75,7 @@ def test_library_modules_do_not_import_cli() -> None:
         for f in sorted((SRC / "blindkit").rglob("*.py"))
         if cli not in f.parents and f.name != "__main__.py" and _imports_cli(f)
     }
-    assert found <= STILL_CALL_THE_CLI, sorted(found - STILL_CALL_THE_CLI)
+    assert not found, f"library modules that import blindkit.cli: {sorted(found)}"
 
 
 def _leaves(group: CommandGroup, prefix: str) -> dict[str, SubCommand]:
