@@ -136,6 +136,7 @@ def test_validate_runs_on_a_checkpoint_and_refuses_another_models(tmp_path: Path
 def test_one_section_alone(tmp_path: Path) -> None:
     dm = engine.build_datamodule([TINY], {"data.init_args.batch_size": 3})
     assert isinstance(dm, pl.LightningDataModule)
+    dm.setup("fit")
     assert next(iter(dm.train_dataloader()))["image"].shape[0] == 3
     trainer = engine.build_trainer([TINY], {"trainer.default_root_dir": str(tmp_path)})
     assert trainer.max_steps == 4 and trainer.default_root_dir == str(tmp_path)
