@@ -4,6 +4,7 @@ Subclass :class:`DownstreamTask` and register it (``@register("downstream_task",
 to add your own task; see ``docs/extending.md`` (a task and its datamodule).
 """
 
+from blindkit.downstream.augment import PoseAugmentation
 from blindkit.downstream.base import DownstreamTask, load_encoder, probe_channels
 from blindkit.downstream.data import (
     LatentFrames,
@@ -23,6 +24,7 @@ __all__ = [
     "DownstreamTask",
     "HomoscedasticPoseLoss",
     "LatentFrames",
+    "PoseAugmentation",
     "PoseBatch",
     "PoseDataError",
     "PoseDataModule",

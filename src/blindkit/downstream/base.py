@@ -73,6 +73,9 @@ class DownstreamTask(OptimizerFactories):
         optimizer: optimiser factory over the trainable parameters; ``None`` uses
             :meth:`default_optimizer` (:mod:`blindkit.optim`).
         scheduler: LR scheduler factory; ``None`` uses :meth:`default_scheduler`.
+        augment: train-time augmentation of the batch's images before they are encoded
+            (e.g. :class:`~blindkit.downstream.PoseAugmentation`); it cannot reach cached
+            latents, so it is refused with ``cache_latents=True``.
     """
 
     def __init__(
@@ -83,8 +86,15 @@ class DownstreamTask(OptimizerFactories):
         cache_latents: bool = False,
         optimizer: OptimizerCallable | None = None,
         scheduler: LRSchedulerCallable | None = None,
+        augment: nn.Module | None = None,
     ) -> None:
         super().__init__()
+        if augment is not None and cache_latents and freeze_encoder:
+            raise ValueError(
+                "augment and cache_latents exclude each other: cached latents are encoded once, "
+                "before any augmentation; set cache_latents=False to augment"
+            )
+        self.augment = augment
         self.encoder = load_encoder(encoder)
         self.head = head
         self.freeze_encoder = freeze_encoder
@@ -122,7 +132,10 @@ class DownstreamTask(OptimizerFactories):
             raise KeyError(
                 f"a downstream batch needs 'image' or 'latent'; got keys {sorted(batch)}"
             )
-        return self.encode(batch["image"])
+        images = batch["image"]
+        if self.training and self.augment is not None:
+            images = self.augment(images)
+        return self.encode(images)
 
     def forward(self, images: Tensor) -> Any:
         return self.head(self.encode(images))

@@ -72,6 +72,8 @@ class PoseRegressionTask(DownstreamTask):
         cache_latents: let the datamodule precompute latents once.
         optimizer: optional optimiser factory (overrides ``lr``).
         scheduler: optional scheduler factory (overrides ``lr_step``/``lr_gamma``).
+        augment: train-time augmentation of the images before encoding (e.g.
+            :class:`~blindkit.downstream.PoseAugmentation`; not with ``cache_latents``).
     """
 
     t_mean: Tensor
@@ -96,11 +98,14 @@ class PoseRegressionTask(DownstreamTask):
         cache_latents: bool = False,
         optimizer: OptimizerCallable | None = None,
         scheduler: LRSchedulerCallable | None = None,
+        augment: nn.Module | None = None,
     ) -> None:
         enc = load_encoder(encoder)
         head = head if head is not None else PoseHead(probe_channels(enc, image_size))
-        super().__init__(enc, head, freeze_encoder, cache_latents, optimizer, scheduler)
-        self.save_hyperparameters(ignore=["encoder", "head", "optimizer", "scheduler", "backbone"])
+        super().__init__(enc, head, freeze_encoder, cache_latents, optimizer, scheduler, augment)
+        self.save_hyperparameters(
+            ignore=["encoder", "head", "optimizer", "scheduler", "backbone", "augment"]
+        )
         self.loss = HomoscedasticPoseLoss(s_x, s_q, learn_loss_weights)
         self.lr, self.lr_step, self.lr_gamma, self.min_std = lr, lr_step, lr_gamma, min_std
         self.register_buffer("t_mean", torch.zeros(3))
@@ -232,6 +237,8 @@ class PoseNetTask(PoseRegressionTask):
         lr: Adam learning rate.
         lr_step: epochs between learning-rate halvings.
         lr_gamma: StepLR factor.
+        augment: train-time augmentation of the images (e.g.
+            :class:`~blindkit.downstream.PoseAugmentation`).
     """
 
     def __init__(
@@ -248,6 +255,7 @@ class PoseNetTask(PoseRegressionTask):
         lr: float = 1e-4,
         lr_step: int = 30,
         lr_gamma: float = 0.5,
+        augment: nn.Module | None = None,
     ) -> None:
         net = backbone if backbone is not None else ResNetBackbone()
         if weights is not None:
@@ -265,6 +273,7 @@ class PoseNetTask(PoseRegressionTask):
             lr_step=lr_step,
             lr_gamma=lr_gamma,
             freeze_encoder=False,
+            augment=augment,
         )
 
 

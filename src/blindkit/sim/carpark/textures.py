@@ -168,9 +168,11 @@ def material_albedo(
     base = _rgb(s.x, BASE_ALBEDO[material])
     out = base * (1.0 + 0.07 * fine + 0.06 * blotch).unsqueeze(-1)
     if cue_col is not None and material in (Material.PILLAR, Material.WALL, Material.CORE):
-        # Floor-specific cues (off by default): a band in the floor's colour.
+        # Floor-specific cues (off by default): a wide band in the floor's colour, the whole
+        # pillar shaft between the hazard stripes and the zone band, a wall dado up to 1.3 m
+        # (a narrower band, 0.25-0.5 m, was 1-2 px at 64 px: no model could read the storey).
         paint = cue_col.to(out)[s.floor.clamp(0, len(cue_col) - 1)]
-        lo, hi = (0.55, 0.8) if material == Material.WALL else (1.2, 1.7)
+        lo, hi = (0.3, 1.3) if material == Material.WALL else (0.95, 1.8)
         band = ((zl > lo) & (zl < hi)).float() * (1.0 - horiz)
         out = _blend(out, paint, band)
     if material == Material.FLOOR:

@@ -1,0 +1,90 @@
+"""Why does a pose model not localise on the car park (issue 10, item 1)?
+
+Trains PoseNet (from scratch, the ``small`` preset's network and learning rate) on one run's
+frames and scores it on the training frames and on another run, printing one JSON line per
+setting: 6-DoF and 2-D median errors (m), median rotation error (degrees), the share of frames
+on the right storey (height within half a storey) and the mean height error (m). Comparing
+the training frames with the re-drive separates "cannot learn" from "memorises".
+
+    blindkit data carpark --out /tmp/loc --size 64 --runs D1T1,D1T2 --cameras centre
+        --spacing 1.0 --floor-cues   # (one line)
+    python tools/diagnose_localisation.py /tmp/loc --epochs 25,100 --augment none,geo
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import lightning.pytorch as pl
+import torch
+
+from blindkit.downstream import (
+    PoseAugmentation,
+    PoseFrames,
+    PoseNetTask,
+    ResNetBackbone,
+    pose_errors,
+)
+from blindkit.experiments.carpark_presets import PRESETS
+from blindkit.experiments.carpark_stages import _fit, predict
+from blindkit.sim.carpark.layout import CarparkLayout
+
+AUGMENT = {
+    "none": None,
+    "geo": {},
+    "geo+col": {"color": 0.2},
+}
+
+
+def main() -> None:
+    """Train and score one PoseNet per (augmentation, epochs) setting."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("root", help="a `blindkit data carpark` folder")
+    ap.add_argument("--train", default="D1T2/centre")
+    ap.add_argument("--test", default="D1T1/centre")
+    ap.add_argument("--epochs", default="25,100", help="comma-separated")
+    ap.add_argument("--augment", default="none,geo", help=f"comma-separated, from {list(AUGMENT)}")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    p = PRESETS["small"]
+    train, test = PoseFrames(args.root, args.train), PoseFrames(args.root, args.test)
+    half = 0.5 * CarparkLayout().floor_height
+    for aug in args.augment.split(","):
+        for epochs in (int(e) for e in args.epochs.split(",")):
+            pl.seed_everything(args.seed, workers=True, verbose=False)
+            kw = AUGMENT[aug]
+            task = PoseNetTask(
+                ResNetBackbone(widths=p.posenet_widths),
+                hidden=p.posenet_hidden,
+                lr=p.pose_lr,
+                lr_step=max(1, epochs // 3),
+                augment=None if kw is None else PoseAugmentation(**kw),
+            )
+            t0 = time.perf_counter()
+            task = _fit(task, train, epochs, p, args.seed)
+            row: dict[str, object] = {
+                "augment": aug,
+                "epochs": epochs,
+                "fit_s": round(time.perf_counter() - t0),
+                "load": round(os.getloadavg()[0], 1),
+            }
+            for name, ds in (("train", train), ("test", test)):
+                pt, pq, tt, tq, _ = predict(task, ds)
+                s = pose_errors(pt, pq, tt, tq).summary()
+                dz = (pt[:, 2] - tt[:, 2]).abs()
+                row[name] = {
+                    "median_t": round(s["median_t"], 2),
+                    "median_t2d": round(s["median_t2d"], 2),
+                    "median_rot": round(s["median_rot"], 1),
+                    "storey": round(float((dz < half).float().mean()), 3),
+                    "z_mae": round(float(dz.mean()), 2),
+                }
+            print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
