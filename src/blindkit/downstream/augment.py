@@ -48,7 +48,7 @@ class PoseAugmentation(nn.Module):
             raise ValueError(f"translate must be in [0, 0.5), got {translate}")
         if scale[0] <= 0 or scale[0] > scale[1]:
             raise ValueError(f"scale must be an increasing pair of positive zooms, got {scale}")
-        augs: list[nn.Module] = [
+        augs: list[K.AugmentationBase2D] = [
             K.RandomAffine(
                 degrees=degrees,
                 translate=(translate, translate),
