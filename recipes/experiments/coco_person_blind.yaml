@@ -19,7 +19,11 @@ trainer:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {every_n_train_steps: 100}
 model:
-  init_args: {grid_size: 0}
+  # omega 0.15, not model/blind_cpu's 0.3: at 1,500 steps on COCO128 the Siamese term at 0.3
+  # left the person-blind model 1.23-1.39 dB below the non-blind one outside M (two seeds),
+  # at 0.15 0.48-0.55 dB (two seeds; car 0.66 dB), for 0.3-0.5 dB less removed inside M
+  # (docs/realdata.md).
+  init_args: {grid_size: 0, omega: 0.15}
 data:
   init_args:
     resize: resize
