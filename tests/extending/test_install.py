@@ -60,7 +60,9 @@ def test_recipes_ship_in_the_wheel(tmp_path: Path) -> None:
     wheels, site = tmp_path / "wheels", tmp_path / "site"
     _pip("wheel", "--no-deps", "--no-build-isolation", "-w", str(wheels), str(tree))
     (wheel,) = wheels.glob("blindkit-*.whl")
-    assert "blindkit/recipes/quickstart.yaml" in zipfile.ZipFile(wheel).namelist()
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "blindkit/recipes/quickstart.yaml" in names
+    assert "blindkit/experiments/presets/carpark.yaml" in names  # the presets load from it
     _pip("install", "--no-deps", "--target", str(site), str(wheel))
     code = (
         "import blindkit, sys\n"

@@ -1,12 +1,15 @@
 """The sizes of ``blindkit experiment carpark``: :class:`Preset` and the named :data:`PRESETS`.
 
-Every preset is written with keywords, one setting a line, so a change of size reads as a
-one-line diff.
+The presets' values live in ``blindkit/experiments/presets/carpark.yaml``, one setting a line,
+so a change of size reads as a one-line diff; :func:`~blindkit.experiments.presets.load_presets`
+checks them against :class:`Preset` (a wrong key or type names the file, preset and key).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from blindkit.experiments.presets import load_presets
 
 __all__ = ["PRESETS", "Preset"]
 
@@ -80,91 +83,5 @@ class Preset:
             raise ValueError(f"preset {self.name}: seeds must be >= 1, got {self.seeds}")
 
 
-PRESETS: dict[str, Preset] = {
-    # A 2-core CPU in under 30 minutes (one seed): 64 px, a frame every metre, short trainings.
-    "small": Preset(
-        name="small",
-        size=64,
-        floor_spacing=0.5,
-        run_spacing=1.0,
-        pretrain_pairs=2400,
-        pretrain_days=4,
-        vq_channels=64,
-        vq_res_channels=32,
-        vq_embed_dim=32,
-        vq_codes=256,
-        vq_steps=900,
-        vq_batch=16,
-        head_channels=64,
-        head_hidden=256,
-        head_epochs_floor=100,
-        head_epochs_run=40,
-        posenet_widths=(16, 32, 64, 128),
-        posenet_hidden=256,
-        posenet_epochs_floor=100,
-        posenet_epochs_run=25,
-        pose_batch=32,
-        pose_lr=3e-4,
-        precision="bf16-mixed",
-        accelerator="cpu",
-        threads=1,
-    ),
-    # The full protocol for a GPU: 128 px, 2500-4000 frames per camera and run, the paper's
-    # 100 (Table I) and 500 (Tables II/III) epochs at lr 1e-4.
-    "paper": Preset(
-        name="paper",
-        size=128,
-        floor_spacing=0.1,
-        run_spacing=0.25,
-        pretrain_pairs=40000,
-        pretrain_days=12,
-        vq_channels=128,
-        vq_res_channels=32,
-        vq_embed_dim=64,
-        vq_codes=512,
-        vq_steps=30000,
-        vq_batch=64,
-        head_channels=128,
-        head_hidden=1024,
-        head_epochs_floor=100,
-        head_epochs_run=500,
-        posenet_widths=(64, 128, 256, 512),
-        posenet_hidden=2048,
-        posenet_epochs_floor=100,
-        posenet_epochs_run=500,
-        pose_batch=64,
-        pose_lr=1e-4,
-        precision="bf16-mixed",
-        accelerator="auto",
-        threads=None,
-    ),
-    # A seconds-long run of every stage, for the tests.
-    "smoke": Preset(
-        name="smoke",
-        size=32,
-        floor_spacing=4.0,
-        run_spacing=6.0,
-        pretrain_pairs=48,
-        pretrain_days=2,
-        vq_channels=16,
-        vq_res_channels=8,
-        vq_embed_dim=8,
-        vq_codes=32,
-        vq_steps=4,
-        vq_batch=8,
-        head_channels=16,
-        head_hidden=32,
-        head_epochs_floor=2,
-        head_epochs_run=2,
-        posenet_widths=(8, 8, 16, 16),
-        posenet_hidden=32,
-        posenet_epochs_floor=1,
-        posenet_epochs_run=1,
-        pose_batch=16,
-        pose_lr=1e-3,
-        precision="32-true",
-        accelerator="cpu",
-        threads=1,
-        floors=3,
-    ),
-}
+#: The named presets (``small``, ``paper``, ``smoke``), read from ``presets/carpark.yaml``.
+PRESETS: dict[str, Preset] = load_presets(Preset, "carpark.yaml")

@@ -32,6 +32,7 @@ import torch
 import yaml
 
 from blindkit.errors import BlindkitError
+from blindkit.experiments.presets import load_presets
 from blindkit.experiments.quickstart_report import headline, write_quickstart_report
 
 __all__ = ["PRESETS", "Preset", "QuickstartError", "run_quickstart"]
@@ -71,30 +72,9 @@ class Preset:
     recipe: str = RECIPE
 
 
-PRESETS: dict[str, Preset] = {
-    # About ten minutes on a 2-core CPU: 64 px, the recipe as shipped.
-    "default": Preset(
-        name="default",
-        size=64,
-        floors=3,
-        pretrain_pairs=800,
-        pretrain_days=4,
-        eval_pairs=160,
-        overlay_set_n=200,
-    ),
-    # Seconds: every stage with tiny sizes, for the tests (recipes/experiments/quickstart_tiny.yaml).
-    "tiny": Preset(
-        name="tiny",
-        size=32,
-        floors=2,
-        pretrain_pairs=24,
-        pretrain_days=2,
-        eval_pairs=16,
-        overlay_set_n=8,
-        eval_batch=8,
-        recipe="experiments/quickstart_tiny",
-    ),
-}
+#: ``default`` (about ten minutes on a 2-core CPU) and ``tiny`` (seconds, for the tests), read
+#: from ``blindkit/experiments/presets/quickstart.yaml``.
+PRESETS: dict[str, Preset] = load_presets(Preset, "quickstart.yaml")
 
 
 class _Log:
