@@ -167,76 +167,49 @@ class ClassSet:
         return dict(sorted(out.items()))
 
 
-@register("class_set", "car")
-class Car(ClassSet):
-    """COCO ``car`` (the paper's car-park distractor)."""
+def _preset(
+    cls_name: str, key: str, doc: str, names: Sequence[str] = (), groups: Sequence[str] = ()
+) -> type[ClassSet]:
+    """The registered, argument-free :class:`ClassSet` subclass of one shipped preset.
 
-    def __init__(self) -> None:
-        super().__init__(names=["car"], name="car")
+    Args:
+        cls_name: the class's name in this module (``blindkit.data.class_sets.<cls_name>``).
+        key: the registered name (``class_path: <key>``), also the set's ``name``.
+        doc: the class's docstring.
+        names: the set's COCO class names.
+        groups: the set's :data:`GROUPS`.
+    """
 
+    def __init__(self: ClassSet) -> None:
+        ClassSet.__init__(self, names=list(names), groups=list(groups), name=key)
 
-@register("class_set", "person")
-class Person(ClassSet):
-    """COCO ``person``."""
-
-    def __init__(self) -> None:
-        super().__init__(names=["person"], name="person")
-
-
-@register("class_set", "fire-hydrant")
-class FireHydrant(ClassSet):
-    """COCO ``fire hydrant``."""
-
-    def __init__(self) -> None:
-        super().__init__(names=["fire hydrant"], name="fire hydrant")
-
-
-@register("class_set", "cow")
-class Cow(ClassSet):
-    """COCO ``cow``."""
-
-    def __init__(self) -> None:
-        super().__init__(names=["cow"], name="cow")
+    cls = type(
+        cls_name, (ClassSet,), {"__init__": __init__, "__doc__": doc, "__module__": __name__}
+    )
+    cls.__qualname__ = cls_name
+    __init__.__qualname__ = f"{cls_name}.__init__"
+    return register("class_set", key)(cls)
 
 
-@register("class_set", "fork")
-class Fork(ClassSet):
-    """COCO ``fork``."""
-
-    def __init__(self) -> None:
-        super().__init__(names=["fork"], name="fork")
-
-
-@register("class_set", "vehicles")
-class Vehicles(ClassSet):
-    """The ``vehicles`` group: car, truck, bus, motorcycle."""
-
-    def __init__(self) -> None:
-        super().__init__(groups=["vehicles"], name="vehicles")
-
-
-@register("class_set", "people")
-class People(ClassSet):
-    """The ``people`` group (COCO ``person``)."""
-
-    def __init__(self) -> None:
-        super().__init__(groups=["people"], name="people")
-
-
-@register("class_set", "animals")
-class Animals(ClassSet):
-    """The ``animals`` group: COCO's ten animal classes."""
-
-    def __init__(self) -> None:
-        super().__init__(groups=["animals"], name="animals")
-
-
-@register("class_set", "cutlery")
-class Cutlery(ClassSet):
-    """The ``cutlery`` group: fork, knife, spoon."""
-
-    def __init__(self) -> None:
-        super().__init__(groups=["cutlery"], name="cutlery")
+# The shipped presets: class name, registered name, docstring, names or groups.
+Car = _preset("Car", "car", "COCO ``car`` (the paper's car-park distractor).", ["car"])
+Person = _preset("Person", "person", "COCO ``person``.", ["person"])
+FireHydrant = _preset("FireHydrant", "fire-hydrant", "COCO ``fire hydrant``.", ["fire hydrant"])
+Cow = _preset("Cow", "cow", "COCO ``cow``.", ["cow"])
+Fork = _preset("Fork", "fork", "COCO ``fork``.", ["fork"])
+Vehicles = _preset(
+    "Vehicles",
+    "vehicles",
+    "The ``vehicles`` group: car, truck, bus, motorcycle.",
+    groups=["vehicles"],
+)
+People = _preset("People", "people", "The ``people`` group (COCO ``person``).", groups=["people"])
+Animals = _preset(
+    "Animals", "animals", "The ``animals`` group: COCO's ten animal classes.", groups=["animals"]
+)
+Cutlery = _preset(
+    "Cutlery", "cutlery", "The ``cutlery`` group: fork, knife, spoon.", groups=["cutlery"]
+)
 
 
 REGISTRY.declare_base("class_set", ClassSet)  # checked when each class set is registered
