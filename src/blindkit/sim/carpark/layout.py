@@ -32,15 +32,9 @@ __all__ = ["ZONE_COLOURS", "Box", "CarparkLayout", "Material", "landmarks", "sta
 #: Paint of the pillar columns' zone bands, west to east (real car parks letter and colour
 #: their zones so that drivers find their car; it also makes positions recognisable).
 ZONE_COLOURS: tuple[tuple[float, float, float], ...] = (
-    (0.80, 0.10, 0.10),
-    (0.10, 0.25, 0.75),
-    (0.85, 0.70, 0.05),
-    (0.10, 0.55, 0.25),
-    (0.55, 0.15, 0.60),
-    (0.90, 0.45, 0.05),
-    (0.05, 0.60, 0.65),
-    (0.60, 0.40, 0.20),
-)
+    (0.80, 0.10, 0.10), (0.10, 0.25, 0.75), (0.85, 0.70, 0.05), (0.10, 0.55, 0.25),
+    (0.55, 0.15, 0.60), (0.90, 0.45, 0.05), (0.05, 0.60, 0.65), (0.60, 0.40, 0.20),
+)  # fmt: skip
 
 
 class Material(IntEnum):

@@ -38,15 +38,9 @@ __all__ = [
 
 #: Colour-coded levels (a common car-park convention), used when ``floor_cues`` is on.
 FLOOR_CUE_COLOURS: tuple[tuple[float, float, float], ...] = (
-    (0.10, 0.30, 0.75),
-    (0.10, 0.55, 0.20),
-    (0.85, 0.45, 0.05),
-    (0.50, 0.15, 0.60),
-    (0.75, 0.10, 0.10),
-    (0.05, 0.55, 0.55),
-    (0.70, 0.65, 0.10),
-    (0.45, 0.30, 0.15),
-)
+    (0.10, 0.30, 0.75), (0.10, 0.55, 0.20), (0.85, 0.45, 0.05), (0.50, 0.15, 0.60),
+    (0.75, 0.10, 0.10), (0.05, 0.55, 0.55), (0.70, 0.65, 0.10), (0.45, 0.30, 0.15),
+)  # fmt: skip
 
 
 class SimError(BlindkitError, ValueError):
