@@ -11,7 +11,27 @@ from __future__ import annotations
 import kornia.augmentation as K
 from torch import Tensor, nn
 
-__all__ = ["TrainAugmentation"]
+__all__ = ["TrainAugmentation", "random_affine"]
+
+
+def random_affine(
+    degrees: float, translate: float, scale: tuple[float, float], p: float
+) -> K.RandomAffine:
+    """Kornia's ``RandomAffine`` as blindkit's augmentations use it (reflected borders).
+
+    Args:
+        degrees: rotations drawn in ``[-degrees, degrees]``.
+        translate: largest shift, the same fraction of the image side on both axes.
+        scale: zoom range.
+        p: probability of the warp per image.
+    """
+    return K.RandomAffine(
+        degrees=degrees,
+        translate=(translate, translate),
+        scale=(float(scale[0]), float(scale[1])),
+        padding_mode="reflection",
+        p=p,
+    )
 
 
 class TrainAugmentation(nn.Module):
@@ -46,13 +66,7 @@ class TrainAugmentation(nn.Module):
         super().__init__()
         self.seq = K.AugmentationSequential(
             K.RandomHorizontalFlip(p=hflip),
-            K.RandomAffine(
-                degrees=rotation,
-                translate=(translate, translate),
-                scale=(float(scale[0]), float(scale[1])),
-                padding_mode="reflection",
-                p=p_affine,
-            ),
+            random_affine(rotation, translate, scale, p_affine),
             K.ColorJitter(brightness, contrast, saturation, hue, p=p_color),
             data_keys=["input", "mask"],
         )

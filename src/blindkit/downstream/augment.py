@@ -13,6 +13,8 @@ from __future__ import annotations
 import kornia.augmentation as K
 from torch import Tensor, nn
 
+from blindkit.data.augment import random_affine
+
 __all__ = ["PoseAugmentation"]
 
 
@@ -48,15 +50,7 @@ class PoseAugmentation(nn.Module):
             raise ValueError(f"translate must be in [0, 0.5), got {translate}")
         if scale[0] <= 0 or scale[0] > scale[1]:
             raise ValueError(f"scale must be an increasing pair of positive zooms, got {scale}")
-        augs: list[K.AugmentationBase2D] = [
-            K.RandomAffine(
-                degrees=degrees,
-                translate=(translate, translate),
-                scale=(float(scale[0]), float(scale[1])),
-                padding_mode="reflection",
-                p=p_affine,
-            )
-        ]
+        augs: list[K.AugmentationBase2D] = [random_affine(degrees, translate, scale, p_affine)]
         if color > 0:
             augs.append(K.ColorJitter(color, color, color, 0.0, p=p_color))
         self.seq = K.AugmentationSequential(*augs)
