@@ -40,7 +40,7 @@ from kornia.enhance import adjust_hue, adjust_saturation
 from kornia.filters import gaussian_blur2d
 from torch import Tensor, nn
 
-from blindkit.data.overlay_plan import plan_crops
+from blindkit.data.overlay_plan import affine_matrices, mask_boxes, plan_crops
 
 __all__ = ["Overlay", "OverlayOutput", "OverlayParams", "affine_matrices", "mask_boxes"]
 
@@ -104,48 +104,6 @@ class OverlayOutput:
     soft_mask: Tensor
     boxes: Tensor
     params: OverlayParams
-
-
-def affine_matrices(
-    scale: Tensor, angle: Tensor, center: Tensor, flip: Tensor, src_size: tuple[int, int]
-) -> Tensor:
-    """``(n, 2, 3)`` matrices mapping cut-out pixels to background pixels.
-
-    Each maps the cut-out's centre to ``center``, mirrors it when ``flip``, rotates it by
-    ``angle`` degrees and scales it by ``scale`` (pixels of background per pixel of cut-out).
-
-    Args:
-        scale: ``(n,)`` zoom factors.
-        angle: ``(n,)`` degrees.
-        center: ``(n, 2)`` destination centres (x, y).
-        flip: ``(n,)`` booleans.
-        src_size: ``(h, w)`` of the cut-out canvas.
-    """
-    h, w = src_size
-    rad = angle * (math.pi / 180.0)
-    cos, sin = torch.cos(rad) * scale, torch.sin(rad) * scale
-    f = 1.0 - 2.0 * flip.to(scale.dtype)  # -1 mirrors x
-    a = torch.stack([torch.stack([cos * f, -sin], -1), torch.stack([sin * f, cos], -1)], -2)
-    c_src = torch.tensor([(w - 1) / 2.0, (h - 1) / 2.0], dtype=scale.dtype, device=scale.device)
-    t = center - a @ c_src
-    return torch.cat([a, t.unsqueeze(-1)], dim=-1)
-
-
-def mask_boxes(masks: Tensor, threshold: float = 0.0) -> Tensor:
-    """``(n, 4)`` boxes ``x0, y0, x1, y1`` (exclusive) of ``(n, 1, H, W)`` masks; ``-1`` if empty.
-
-    Boolean masks are used as they are; others are thresholded (``> threshold``).
-    """
-    on = masks[:, 0] if masks.dtype == torch.bool else masks[:, 0] > threshold
-    cols, rows = on.any(dim=1), on.any(dim=2)
-    w, h = cols.shape[1], rows.shape[1]
-    x0 = cols.float().argmax(dim=1)
-    x1 = w - cols.flip(1).float().argmax(dim=1)
-    y0 = rows.float().argmax(dim=1)
-    y1 = h - rows.flip(1).float().argmax(dim=1)
-    boxes = torch.stack([x0, y0, x1, y1], dim=1).float()
-    empty = ~cols.any(dim=1)
-    return torch.where(empty.unsqueeze(1), torch.full_like(boxes, -1.0), boxes)
 
 
 _GroupSpec = tuple[int, int, int, int, bool]

@@ -2,7 +2,9 @@
 
 From the drawn affine matrices alone (CPU tensors, so no device sync) this decides where each
 object's crop lies in its background and which objects of one slot are warped together on
-crops of one padded size.
+crops of one padded size. The geometry it starts from lives here too: the affine matrices of
+the drawn cut-outs (:func:`affine_matrices`) and the boxes of masks (:func:`mask_boxes`, also
+re-exported by :mod:`blindkit.data.overlay`).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["GROUP_COST_PX", "CropPlan", "plan_crops"]
+__all__ = ["GROUP_COST_PX", "CropPlan", "affine_matrices", "mask_boxes", "plan_crops"]
 
 
 # One more crop group costs about as much as warping and blending this many more crop pixels
@@ -131,3 +133,45 @@ def plan_crops(
     off = (lin @ (origin - m[:, :, 2:])).squeeze(2) - 1.0
     coeffs = torch.cat([lin, off.unsqueeze(2)], 2)
     return CropPlan(pick, ints, coeffs, groups)
+
+
+def affine_matrices(
+    scale: Tensor, angle: Tensor, center: Tensor, flip: Tensor, src_size: tuple[int, int]
+) -> Tensor:
+    """``(n, 2, 3)`` matrices mapping cut-out pixels to background pixels.
+
+    Each maps the cut-out's centre to ``center``, mirrors it when ``flip``, rotates it by
+    ``angle`` degrees and scales it by ``scale`` (pixels of background per pixel of cut-out).
+
+    Args:
+        scale: ``(n,)`` zoom factors.
+        angle: ``(n,)`` degrees.
+        center: ``(n, 2)`` destination centres (x, y).
+        flip: ``(n,)`` booleans.
+        src_size: ``(h, w)`` of the cut-out canvas.
+    """
+    h, w = src_size
+    rad = angle * (math.pi / 180.0)
+    cos, sin = torch.cos(rad) * scale, torch.sin(rad) * scale
+    f = 1.0 - 2.0 * flip.to(scale.dtype)  # -1 mirrors x
+    a = torch.stack([torch.stack([cos * f, -sin], -1), torch.stack([sin * f, cos], -1)], -2)
+    c_src = torch.tensor([(w - 1) / 2.0, (h - 1) / 2.0], dtype=scale.dtype, device=scale.device)
+    t = center - a @ c_src
+    return torch.cat([a, t.unsqueeze(-1)], dim=-1)
+
+
+def mask_boxes(masks: Tensor, threshold: float = 0.0) -> Tensor:
+    """``(n, 4)`` boxes ``x0, y0, x1, y1`` (exclusive) of ``(n, 1, H, W)`` masks; ``-1`` if empty.
+
+    Boolean masks are used as they are; others are thresholded (``> threshold``).
+    """
+    on = masks[:, 0] if masks.dtype == torch.bool else masks[:, 0] > threshold
+    cols, rows = on.any(dim=1), on.any(dim=2)
+    w, h = cols.shape[1], rows.shape[1]
+    x0 = cols.float().argmax(dim=1)
+    x1 = w - cols.flip(1).float().argmax(dim=1)
+    y0 = rows.float().argmax(dim=1)
+    y1 = h - rows.flip(1).float().argmax(dim=1)
+    boxes = torch.stack([x0, y0, x1, y1], dim=1).float()
+    empty = ~cols.any(dim=1)
+    return torch.where(empty.unsqueeze(1), torch.full_like(boxes, -1.0), boxes)
