@@ -25,6 +25,7 @@ from blindkit.downstream import (
     ResNetBackbone,
 )
 from blindkit.downstream.metrics import pose_errors
+from blindkit.engine import build_trainer
 from blindkit.experiments.carpark_presets import Preset
 from blindkit.models.vqvae2 import VQVAE2
 from blindkit.sim.carpark.scene import RunSpec
@@ -66,17 +67,19 @@ def log_stage(msg: str, t0: float) -> None:
 
 
 def _trainer(p: Preset, **kw: Any) -> pl.Trainer:
-    return pl.Trainer(
-        accelerator=p.accelerator,
-        devices=1,
-        precision=p.precision,  # type: ignore[arg-type]
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
+    """The stages' Trainer, built by :func:`blindkit.engine.build_trainer` like every other."""
+    section = {
+        "accelerator": p.accelerator,
+        "devices": 1,
+        "precision": p.precision,
+        "logger": False,
+        "enable_checkpointing": False,
+        "enable_progress_bar": False,
+        "enable_model_summary": False,
+        "num_sanity_val_steps": 0,
         **kw,
-    )
+    }
+    return build_trainer([{"trainer": section}])
 
 
 # --------------------------------------------------------------------------- data
