@@ -29,7 +29,7 @@ from blindkit.downstream import (
     pose_errors,
 )
 from blindkit.experiments.carpark_presets import PRESETS
-from blindkit.experiments.carpark_stages import _fit, predict
+from blindkit.experiments.carpark_stages import fit_pose, predict
 from blindkit.sim.carpark.layout import CarparkLayout
 
 AUGMENT = {
@@ -65,7 +65,7 @@ def main() -> None:
                 augment=None if kw is None else PoseAugmentation(**kw),
             )
             t0 = time.perf_counter()
-            task = _fit(task, train, epochs, p, args.seed)
+            task = fit_pose(task, train, epochs, p, args.seed)
             row: dict[str, object] = {
                 "augment": aug,
                 "epochs": epochs,

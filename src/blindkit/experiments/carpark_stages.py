@@ -40,6 +40,7 @@ __all__ = [
     "Preset",
     "car_sensitivity",
     "fit_head",
+    "fit_pose",
     "fit_posenet",
     "log_stage",
     "make_data",
@@ -162,9 +163,13 @@ def train_encoder(
 
 
 # --------------------------------------------------------------------------- pose models
-def _fit(
+def fit_pose(
     task: PoseRegressionTask, train: Dataset[Any], epochs: int, p: Preset, seed: int
 ) -> PoseRegressionTask:
+    """Train ``task`` for ``epochs`` on ``train`` (frames or latents) with the preset's trainer.
+
+    The translation normalisation comes from ``train``; the loader is shuffled with ``seed``.
+    """
     items = train.items if isinstance(train, LatentFrames) else train.poses  # type: ignore[attr-defined]
     t = items["translation"]
     task.set_translation_stats(t.mean(0), t.std(0))
@@ -189,7 +194,7 @@ def fit_posenet(train: PoseFrames, epochs: int, p: Preset, seed: int) -> PoseReg
         lr=p.pose_lr,
         lr_step=max(1, epochs // 3),
     )
-    return _fit(task, train, epochs, p, seed)
+    return fit_pose(task, train, epochs, p, seed)
 
 
 def fit_head(
@@ -200,7 +205,7 @@ def fit_head(
     channels = int(train.latents.shape[1])
     head = PoseHead(channels, channels=p.head_channels, hidden=p.head_hidden)
     task = PoseRegressionTask(str(ckpt), head, lr=p.pose_lr, lr_step=max(1, epochs // 3))
-    return _fit(task, train, epochs, p, seed)
+    return fit_pose(task, train, epochs, p, seed)
 
 
 @torch.no_grad()
