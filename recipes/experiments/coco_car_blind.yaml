@@ -17,10 +17,9 @@ trainer:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args: {every_n_train_steps: 100}
 model:
-  # omega 0.15, not model/blind_cpu's 0.3: at 1,500 steps on COCO128 the Siamese term at 0.3
-  # left the person-blind model 1.23-1.39 dB below the non-blind one outside M (two seeds),
-  # at 0.15 0.48-0.55 dB (two seeds; car 0.66 dB), for 0.3-0.5 dB less removed inside M
-  # (docs/realdata.md).
+  # omega 0.15 as in model/blind_cpu (the value these COCO128 runs chose: at 0.3 the
+  # person-blind model fell 1.23-1.39 dB below the non-blind one outside M, docs/blindness.md),
+  # pinned here so that the recipe's figures in docs/realdata.md stay reproducible.
   init_args: {grid_size: 0, omega: 0.15}
 data:
   init_args:

@@ -86,7 +86,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
         },
     ),
     "warmup_w03": (
-        "the same with omega 0.3 (the shipped default)",
+        "the same with omega 0.3 (the shipped default until 2026-12-15; now 0.15)",
         {
             "latent_loss": "code",
             "overlay_area": "image",

@@ -158,7 +158,7 @@ def train_encoder(
     trainer = _trainer(p, max_steps=p.vq_steps, limit_val_batches=0)
     trainer.fit(task, loader)
     path.parent.mkdir(parents=True, exist_ok=True)
-    trainer.save_checkpoint(path)
+    trainer.save_checkpoint(path, weights_only=False)  # full, as fit leaves it (no log line)
     return path
 
 

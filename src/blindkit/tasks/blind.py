@@ -39,7 +39,7 @@ class BlindTask(VQTaskBase):
     Both Siamese arms share one :class:`VQVAE2` and run as **one batched forward pass**:
     ``[x_c; x_c'; natural]`` concatenated on the batch axis. The loss is eq. (8),
     ``L = L_VQ + omega (L_l + gamma_o L_o)``, with the defaults measured in
-    ``docs/blindness.md`` (eq. 5 as a code-agreement term, L_o per image pixel, omega 0.3, off
+    ``docs/blindness.md`` (eq. 5 as a code-agreement term, L_o per image pixel, omega 0.15, off
     for the first quarter of the run and ramped over the second); ``omega=1,
     latent_loss="l1", overlay_area="mask", omega_warmup=0, omega_ramp=0`` is the paper's exact
     form
@@ -58,9 +58,11 @@ class BlindTask(VQTaskBase):
         net: the shared network (default sizes when ``None``).
         gamma_q: weight of L_q in eq. (4).
         gamma_o: weight of L_o in eq. (7).
-        omega: weight of L_S in eq. (8). Default 0.3: with the code-agreement L_l, omega 1
-            cost 1.4-2.5 dB of reconstruction outside M on held-out data, 0.3 cost 0.4-0.9 dB
-            and still kept the class out better than the non-blind model
+        omega: weight of L_S in eq. (8). Default 0.15: with the code-agreement L_l, omega 1
+            cost 1.4-2.5 dB of reconstruction outside M on held-out data; 0.3 cost 0.2-1.5 dB
+            and missed the 1 dB bound on COCO128 person (two seeds) and on one car-park seed of
+            four; 0.15 cost 0.2-0.7 dB on every run measured, for 0.2-0.5 dB less removed
+            inside M, still 4-5 dB more than the non-blind model on the car park
             (``docs/blindness.md``); the paper's value is 1.
         latent_loss: the form of L_l. ``"l1"`` is eq. (5) as written, ``||e_c' - e_c||_1`` on
             the latent chosen by ``latent_space``; ``"code"`` is
@@ -113,7 +115,7 @@ class BlindTask(VQTaskBase):
         net: VQVAE2 | None = None,
         gamma_q: float = 1.0,
         gamma_o: float = 1.0,
-        omega: float = 0.3,
+        omega: float = 0.15,
         latent_loss: Literal["l1", "code"] = "code",
         overlay_area: Literal["mask", "image"] = "image",
         omega_warmup: float = 0.25,
