@@ -107,7 +107,7 @@ def test_other_arguments_in_the_checkpoint_are_noted_and_the_recipe_wins(tmp_pat
     bad = _edited(half, tmp_path / "omega.ckpt", other_omega)
     assert main(["validate", "--config", "tiny_blind", "--ckpt_path", str(bad)]) == 0
     notes = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("blindkit: note")]
-    assert len(notes) == 1 and "omega (checkpoint 7.0, recipe 0.3)" in notes[0], notes
+    assert len(notes) == 1 and "omega (checkpoint 7.0, recipe 0.15)" in notes[0], notes
     assert "blindkit_test_never_imported" not in sys.modules
 
 
