@@ -96,6 +96,17 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
             "omega_ramp": 0.25,
         },
     ),
+    "warmup_w015": (
+        "the same with omega 0.15 (the shipped default since 2026-12-15)",
+        {
+            "latent_loss": "code",
+            "overlay_area": "image",
+            "balance": "none",
+            "omega": 0.15,
+            "omega_warmup": 0.25,
+            "omega_ramp": 0.25,
+        },
+    ),
     "warmup_w03_o3": (
         "warmup_w03 with gamma_o 3: D(e_c') against x_c weighted 0.9, near L_r's weight 1",
         {
