@@ -54,3 +54,28 @@ def test_the_sampler_encodes_the_epoch_and_skips_once_when_resumed():
     assert sorted(first) == list(range(12, 18))
     s.skip = 4
     assert list(s) == first[4:] and list(s) == first  # the skip applies once
+
+
+def test_per_sample_draws_follow_the_overlay_distribution_of_one_batch_draw():
+    """Seeding each sample apart must not change what is drawn (the main job's regression hunt,
+    docs/quickstart.md#over-seeds): counts, scales, angles, flips and bank picks over many
+    samples match those of the overlay's own batch draw, and no two samples repeat a draw."""
+    from blindkit.data.overlay import Overlay
+    from blindkit.data.seeding import per_sample_params
+
+    ov = Overlay(k_min=1, k_max=3, scale=(0.2, 0.6), rotation=10, translate=0.8)
+    n, bank, size = 2048, 50, (64, 64)
+    batch = ov.sample(n, bank, size, torch.Generator().manual_seed(0))
+    each = per_sample_params(ov, list(range(n)), seed=123, n_bank=bank, size=size)
+
+    def stats(p):
+        v = p.index >= 0
+        return torch.tensor([
+            v.sum(1).float().mean(), p.scale[v].float().mean(), p.angle[v].float().std(),
+            p.flip[v].float().mean(), p.index[v].float().mean() / bank,
+        ])
+
+    # tolerances: a few standard errors at n = 2048 (the counts' sd is 0.8, scale's 0.12, ...)
+    assert torch.allclose(stats(each), stats(batch), atol=0.05, rtol=0.05), (stats(each), stats(batch))
+    rows = {tuple(r) for r in torch.cat([each.scale, each.angle], 1).tolist()}
+    assert len(rows) == n
