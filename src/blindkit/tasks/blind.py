@@ -61,7 +61,7 @@ class BlindTask(VQTaskBase):
         omega: weight of L_S in eq. (8). Default 0.15: with the code-agreement L_l, omega 1
             cost 1.4-2.5 dB of reconstruction outside M on held-out data; 0.3 cost 0.2-1.5 dB
             and missed the 1 dB bound on COCO128 person (two seeds) and on one car-park seed of
-            four; 0.15 cost 0.2-0.7 dB on every run measured, for 0.2-0.5 dB less removed
+            four; 0.15 cost at most 0.7 dB on every run measured, for 0.2-0.5 dB less removed
             inside M, still 2.4-4.8 dB more than the non-blind model on the car park
             (``docs/blindness.md``); the paper's value is 1.
         latent_loss: the form of L_l. ``"l1"`` is eq. (5) as written, ``||e_c' - e_c||_1`` on
