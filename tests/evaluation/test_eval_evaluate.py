@@ -108,9 +108,15 @@ def test_report_and_grids(evaluated: tuple[dict[str, Any], Path]) -> None:
         assert f"grid_{cls}.png" in report
         img = cv2.imread(str(out / f"grid_{cls}.png"))
         assert img is not None
-        # 4 columns of 96 px tiles (32 px upscaled x3) with 2 px padding; box has 6 rows.
-        assert img.shape[1] == 4 * (96 + 2) + 2
+        # 5 columns of 96 px tiles (32 px upscaled x3) with 2 px padding; box has 6 rows:
+        # with a baseline the non-blind output stands between the model's and Telea's.
+        assert img.shape[1] == 5 * (96 + 2) + 2
+        tile = [img[2 : 2 + 96, 2 + c * 98 : 2 + c * 98 + 96].astype(int) for c in range(5)]
+        assert abs(tile[2] - tile[3]).mean() > 0.5  # another network's output, not a copy
+        assert abs(tile[3] - tile[4]).mean() > 0.5  # nor Telea's
     assert cv2.imread(str(out / "grid_box.png")).shape[0] == 6 * (96 + 2) + 2
+    columns = next(ln for ln in report.splitlines() if ln.startswith("Columns: "))
+    assert "model D(E(x_c')), no mask; non-blind VQ-VAE" in columns
 
 
 def test_schema_validator_rejects_what_it_should(evaluated: tuple[dict[str, Any], Path]) -> None:
@@ -163,6 +169,9 @@ def test_evaluate_cli_on_a_recipe(
     validate(metrics)
     assert metrics["data"]["source"] == "recipe" and metrics["data"]["n_images"] == 6
     assert metrics["baseline_checkpoint"] is None and "vqvae_baseline" not in metrics["methods"]
+    grid = cv2.imread(str(next(tmp_path.glob("grid_*.png"))))
+    assert grid.shape[1] == 4 * (96 + 2) + 2  # no baseline: no non-blind column
+    assert "non-blind" not in (tmp_path / "report.md").read_text().split("## Examples")[1]
 
 
 def test_evaluate_errors_name_the_input(

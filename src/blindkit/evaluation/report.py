@@ -18,7 +18,7 @@ from torch import Tensor
 
 from blindkit.images import make_grid, write_png
 
-__all__ = ["GRID_COLUMNS", "render_report", "save_class_grid", "write_report"]
+__all__ = ["GRID_COLUMNS", "grid_columns", "render_report", "save_class_grid", "write_report"]
 
 #: What the columns of a class grid show, left to right.
 GRID_COLUMNS = (
@@ -27,6 +27,19 @@ GRID_COLUMNS = (
     "model D(E(x_c')), no mask",
     "OpenCV Telea, given M",
 )
+#: The column a ``--baseline-ckpt`` adds, before Telea's.
+BASELINE_COLUMN = "non-blind VQ-VAE D(E(x_c')), no mask"
+
+
+def grid_columns(with_baseline: bool) -> tuple[str, ...]:
+    """The columns of a class grid, left to right.
+
+    :data:`GRID_COLUMNS`, with the non-blind model's output beside the model's when the
+    evaluation has a baseline, so the picture shows whether the rest of the image is kept.
+    """
+    if not with_baseline:
+        return GRID_COLUMNS
+    return (*GRID_COLUMNS[:3], BASELINE_COLUMN, GRID_COLUMNS[3])
 #: Row order of the tables: mask-given baselines first, the evaluated model last (as the paper).
 ROW_ORDER = ("telea", "navier_stokes", "identity", "vqvae_baseline", "model")
 _REGION_TITLES = {
@@ -37,7 +50,7 @@ _REGION_TITLES = {
 
 
 def save_class_grid(columns: Sequence[Tensor], path: str | Path, min_tile: int = 96) -> Path:
-    """Write one row per sample, one column per entry of ``columns`` (see :data:`GRID_COLUMNS`).
+    """Write one row per sample, one column per entry of ``columns`` (see :func:`grid_columns`).
 
     Args:
         columns: ``(N, 3, H, W)`` tensors in ``[0, 1]``, the same N.
@@ -248,7 +261,8 @@ def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = 
     lines += [*_probe_table(metrics), ""]
     lines += ["## Codebook health", "", *_codebook_table(metrics), ""]
     if grid_files:
-        lines += ["## Examples", "", "Columns: " + "; ".join(GRID_COLUMNS) + ".", ""]
+        cols = grid_columns("vqvae_baseline" in metrics["methods"])
+        lines += ["## Examples", "", "Columns: " + "; ".join(cols) + ".", ""]
         for cls, path in grid_files.items():
             lines += [f"![{cls}]({path.name})", ""]
     return "\n".join(lines).rstrip() + "\n"

@@ -71,7 +71,7 @@ class _ClassState:
     images: dict[str, RegionMetrics]
     leakage: dict[str, LatentLeakage]
     features: dict[str, ProbeFeatures]
-    grid: list[list[Tensor]] = field(default_factory=lambda: [[], [], [], []])
+    grid: list[list[Tensor]] = field(default_factory=list)  # one list per column
     n_images: int = 0
 
 
@@ -133,11 +133,15 @@ def _run_class(
             outputs[r.key] = r(x_o, m)
         for key, pred in outputs.items():
             state.images[key].update(pred, x_c, m)
-        have = sum(t.shape[0] for t in state.grid[0])
+        have = sum(t.shape[0] for t in state.grid[0]) if state.grid else 0
         if have < grid_images:
             take = grid_images - have
-            for col, t in enumerate((x_c, x_o, outputs[MODEL_KEY], outputs["telea"])):
-                state.grid[col].append(t[:take].cpu())
+            # the columns of grid_columns(): the non-blind output beside the model's, if given
+            base = [outputs[BASELINE_KEY]] if BASELINE_KEY in outputs else []
+            cols = (x_c, x_o, outputs[MODEL_KEY], *base, outputs["telea"])
+            state.grid = state.grid or [[] for _ in cols]
+            for col, t in zip(state.grid, cols, strict=True):
+                col.append(t[:take].cpu())
         state.n_images += x_c.shape[0]
     if state.n_images == 0:
         raise EvaluationError(f"class {source.class_name!r} has no images to evaluate")
@@ -316,7 +320,7 @@ def _write_outputs(
     paths["metrics"].write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
     grid_files: dict[str, Path] = {}
     for name, cols in grids.items():
-        if cols[0]:
+        if cols and cols[0]:
             grid_files[name] = save_class_grid(
                 [torch.cat(c) for c in cols], out / f"grid_{_safe(name)}.png"
             )
