@@ -7,7 +7,7 @@ trainer:
   accelerator: gpu
   devices: -1
   strategy: ddp
-  precision: bf16-mixed
+  precision: auto
   max_steps: 30000
   log_every_n_steps: 50
   limit_val_batches: 8

@@ -1,10 +1,10 @@
 blindkit_recipe: 1
-# One GPU, bf16-mixed, 30,000 steps (the paper's scale). More GPUs: trainer/ddp.
+# One GPU, bf16-mixed where it has bf16 units (precision auto), 30,000 steps (the paper's scale). More GPUs: trainer/ddp.
 seed_everything: 0
 trainer:
   accelerator: gpu
   devices: 1
-  precision: bf16-mixed
+  precision: auto
   max_steps: 30000
   log_every_n_steps: 50
   limit_val_batches: 8

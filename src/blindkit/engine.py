@@ -52,6 +52,7 @@ from blindkit.engine_parser import (
 )
 from blindkit.error_lines import build_error
 from blindkit.errors import BlindkitError
+from blindkit.precision import resolve_trainer_precision, warn_if_emulated
 from blindkit.recipe import (
     RecipeError,
     check_imports,
@@ -139,6 +140,7 @@ def load(
         nested = resolve_short_names(_nest(overrides))
         check_imports(nested, "overrides")
         names.append("overrides")
+    *parts, nested = resolve_trainer_precision([*parts, nested], warn=False)[0]
     merged: dict[str, Any] = {}
     for part in [*parts, nested]:
         merged = merge(merged, part)
@@ -213,7 +215,9 @@ def build(
         raise EngineError(f"unknown stage {stage!r}; stages: {', '.join(STAGES)}")
     if not save_config:
         cli_kwargs["save_config_callback"] = None
-    cli = RecipeCLI(load(recipes, overrides), stage, args, **cli_kwargs)
+    loaded = load(recipes, overrides)
+    args = resolve_trainer_precision([*loaded.parts, loaded.overrides], args, loaded.source)[1]
+    cli = RecipeCLI(loaded, stage, args, **cli_kwargs)
     init = cli.config_init
     kwargs = {k: init[k] for k in cli.method_args if k in init}
     return Built(cli.model, cli.datamodule, cli.trainer, stage, kwargs, cli)
@@ -308,5 +312,6 @@ def build_trainer(recipes: Recipes, overrides: Mapping[str, Any] | None = None) 
     """
     parser = RecipeParser(exit_on_error=False)
     parser.add_lightning_class_args(pl.Trainer, "trainer")
-    kwargs = _section(recipes, "trainer", overrides, parser)
-    return pl.Trainer(**dict(kwargs))
+    kwargs = dict(_section(recipes, "trainer", overrides, parser))
+    warn_if_emulated(kwargs.get("precision"), kwargs.get("accelerator"), "trainer")
+    return pl.Trainer(**kwargs)

@@ -9,6 +9,7 @@ import torch
 from blindkit.data import SyntheticShapesDataModule
 from blindkit.losses import masked_mse
 from blindkit.models import VQVAE2
+from blindkit.precision import resolve_precision
 from blindkit.tasks import BlindTask, VQVAETask
 
 STEPS = 600
@@ -27,7 +28,7 @@ def _train(task_cls, tiny_net_kwargs, **kw):
         enable_progress_bar=False,
         enable_model_summary=False,
         limit_val_batches=0,
-        precision="bf16-mixed",
+        precision=resolve_precision("auto", "cpu"),  # bf16-mixed where the CPU has it
     )
     trainer.fit(task, dm)
     return task, dm

@@ -137,7 +137,7 @@ def test_compose_relative_paths_and_cycles(tmp_path: Path) -> None:
     assert (
         cfg["trainer"]["max_steps"] == 9 and cfg["trainer"]["devices"] == 1
     )  # later wins, key by key
-    assert cfg["trainer"]["precision"] == "bf16-mixed"  # from the shipped trainer/cpu
+    assert cfg["trainer"]["precision"] == "auto"  # from the shipped trainer/cpu
     (tmp_path / "a.yaml").write_text("blindkit_recipe: 1\ncompose: [b]\n")
     (tmp_path / "b.yaml").write_text("blindkit_recipe: 1\ncompose: [a.yaml]\n")
     with pytest.raises(

@@ -41,7 +41,8 @@ class Preset:
         posenet_epochs_run: PoseNet epochs, Tables II/III.
         pose_batch: batch size of every pose model.
         pose_lr: Adam learning rate of every pose model.
-        precision: Lightning precision of every training.
+        precision: Lightning precision of every training, or ``auto`` (see
+            :mod:`blindkit.precision`: bf16-mixed where the hardware has bf16, else 32-true).
         accelerator: Lightning accelerator.
         threads: torch CPU threads (``None``: torch's default).
         floors: storeys of the simulated car park.

@@ -25,7 +25,7 @@ small:
   posenet_epochs_run: 25
   pose_batch: 32
   pose_lr: 3.0e-4
-  precision: bf16-mixed
+  precision: auto
   accelerator: cpu
   threads: 1
 
@@ -53,7 +53,7 @@ paper:
   posenet_epochs_run: 500
   pose_batch: 64
   pose_lr: 1.0e-4
-  precision: bf16-mixed
+  precision: auto
   accelerator: auto
   threads: null  # torch's default
 
