@@ -33,7 +33,9 @@ def test_shipped_cpu_recipe_is_auto_and_the_engine_resolves_it(cpu_bf16):
 
 def test_explicit_bf16_on_an_emulating_cpu_warns_naming_the_fix(monkeypatch):
     monkeypatch.setattr(precision, "_cpu_bf16", lambda: False)
-    with pytest.warns(UserWarning, match=r"precision bf16-mixed on a CPU without native bf16.*auto"):
+    with pytest.warns(
+        UserWarning, match=r"precision bf16-mixed on a CPU without native bf16.*auto"
+    ):
         trainer = build_trainer(
             ["trainer/cpu"], {"trainer.precision": "bf16-mixed", "trainer.logger": False}
         )
@@ -42,13 +44,18 @@ def test_explicit_bf16_on_an_emulating_cpu_warns_naming_the_fix(monkeypatch):
 
 def test_only_the_precision_that_wins_is_checked(monkeypatch):
     monkeypatch.setattr(precision, "_cpu_bf16", lambda: False)
-    parts = [{"trainer": {"accelerator": "cpu", "precision": "bf16-mixed"}},
-             {"trainer": {"precision": "auto"}}]
+    parts = [
+        {"trainer": {"accelerator": "cpu", "precision": "bf16-mixed"}},
+        {"trainer": {"precision": "auto"}},
+    ]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         out, args = resolve_trainer_precision(parts, ["--trainer.precision", "auto"])
     assert out[0]["trainer"]["precision"] == "bf16-mixed"  # overridden later: no warning
-    assert out[1]["trainer"]["precision"] == "32-true" and args == ["--trainer.precision", "32-true"]
+    assert out[1]["trainer"]["precision"] == "32-true" and args == [
+        "--trainer.precision",
+        "32-true",
+    ]
     assert parts[1]["trainer"]["precision"] == "auto"  # the caller's recipe is not modified
     _, args = resolve_trainer_precision(parts, ["--trainer.precision=auto"])
     assert args == ["--trainer.precision=32-true"]

@@ -54,10 +54,11 @@ def test_presets_are_keyword_named_and_small_keeps_its_sizes():
     assert (small.size, small.vq_steps, small.head_epochs_run, small.posenet_epochs_run) == (
         64,
         900,
-        40,
-        25,
+        100,
+        100,
     )
     assert small.seeds == 1 and small.floors == 6
+    assert small.pose_augment and small.storey_weight == 10.0  # what localises (issue 10)
     with pytest.raises(ValueError, match="seeds"):
         replace(small, seeds=0)
     assert isinstance(small, Preset)

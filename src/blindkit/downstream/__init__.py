@@ -13,6 +13,7 @@ from blindkit.downstream.data import (
     PoseFrames,
     encode_dataset,
     read_poses,
+    storey_heights,
 )
 from blindkit.downstream.heads import PoseHead, ResNetBackbone
 from blindkit.downstream.losses import HomoscedasticPoseLoss
@@ -42,4 +43,5 @@ __all__ = [
     "pose_errors",
     "probe_channels",
     "read_poses",
+    "storey_heights",
 ]

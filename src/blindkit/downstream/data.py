@@ -27,6 +27,7 @@ __all__ = [
     "PoseFrames",
     "encode_dataset",
     "read_poses",
+    "storey_heights",
 ]
 
 HEADER = ["frame", "floor", "x", "y", "z", "qw", "qx", "qy", "qz"]
@@ -76,6 +77,25 @@ def read_poses(path: str | Path) -> dict[str, Tensor]:
         "translation": v[:, :3],
         "quaternion": v[:, 3:],
     }
+
+
+def storey_heights(floor: Tensor, translation: Tensor, storeys: int) -> Tensor:
+    """Mean height (``translation[:, 2]``) of the frames on each storey ``0..storeys-1``.
+
+    Returns:
+        ``(storeys,)``; NaN for a storey without frames.
+
+    Example:
+        >>> storey_heights(torch.tensor([0, 0, 2]), torch.tensor([[0, 0, 1.0], [0, 0, 2.0], [0, 0, 7.0]]), 3)
+        tensor([1.5000,    nan, 7.0000])
+    """
+    z = translation[:, 2].float()
+    out = torch.full((storeys,), float("nan"))
+    for k in range(storeys):
+        sel = floor == k
+        if sel.any():
+            out[k] = z[sel].mean()
+    return out
 
 
 class PoseFrames(Dataset[dict[str, Any]]):
@@ -221,8 +241,7 @@ class PoseDataModule(pl.LightningDataModule):
             if self.test:
                 self.test_set = _sequences(self.root, self.test, self.eval_floors, self.in_memory)
 
-    def pose_statistics(self) -> tuple[Tensor, Tensor]:
-        """Mean and standard deviation ``(3,)`` of the training positions."""
+    def _train_poses(self, key: str) -> Tensor:
         self.setup()
         assert self.train_set is not None
         parts = (
@@ -230,16 +249,24 @@ class PoseDataModule(pl.LightningDataModule):
             if isinstance(self.train_set, ConcatDataset)
             else [self.train_set]
         )
-        ts = []
+        out = []
         for part in parts:
             if isinstance(part, PoseFrames):
-                ts.append(part.poses["translation"])
+                out.append(part.poses[key])
             elif isinstance(part, LatentFrames):
-                ts.append(part.items["translation"])
+                out.append(part.items[key])
             else:
                 raise PoseDataError(f"cannot read poses from {type(part).__name__}")
-        t = torch.cat(ts)
+        return torch.cat(out)
+
+    def pose_statistics(self) -> tuple[Tensor, Tensor]:
+        """Mean and standard deviation ``(3,)`` of the training positions."""
+        t = self._train_poses("translation")
         return t.mean(0), t.std(0)
+
+    def storey_heights(self, storeys: int) -> Tensor:
+        """Mean height of the training frames on each of ``storeys`` storeys (NaN: none)."""
+        return storey_heights(self._train_poses("floor"), self._train_poses("translation"), storeys)
 
     def cache_latents(self, encode: Callable[[Tensor], Tensor]) -> None:
         """Replace every split's images by ``encode``'s latents (for a frozen encoder)."""

@@ -12,7 +12,9 @@ __all__ = ["PoseHead", "ResNetBackbone"]
 class PoseHead(nn.Module):
     """Regress a pose from a feature map: convolutions, pooling, fully connected layers.
 
-    Outputs a translation (3) and a log-quaternion (3). Dropout acts only in training mode.
+    Outputs a translation (3) and a log-quaternion (3), and with ``storeys > 0`` also one
+    logit per storey (the storey term of :class:`~blindkit.downstream.PoseRegressionTask`).
+    Dropout acts only in training mode.
 
     Args:
         in_channels: channels of the input map (the latent e).
@@ -22,6 +24,7 @@ class PoseHead(nn.Module):
             *where* structures are, which a pose needs.
         hidden: width of the hidden fully connected layer.
         dropout: dropout probability before the output layer.
+        storeys: storey logits to output beside the pose (0: none, the paper's head).
 
     Example:
         >>> import torch
@@ -38,8 +41,12 @@ class PoseHead(nn.Module):
         pool: int = 4,
         hidden: int = 512,
         dropout: float = 0.3,
+        storeys: int = 0,
     ) -> None:
         super().__init__()
+        if storeys < 0 or storeys == 1:
+            raise ValueError(f"storeys must be 0 (no storey logits) or >= 2, got {storeys}")
+        self.storeys = storeys
         layers: list[nn.Module] = []
         c = in_channels
         for i in range(convs):
@@ -57,11 +64,14 @@ class PoseHead(nn.Module):
             nn.ReLU(inplace=True),
             nn.Dropout(dropout),
         )
-        self.out = nn.Linear(hidden, 6)
+        self.out = nn.Linear(hidden, 6 + storeys)
 
-    def forward(self, e: Tensor) -> tuple[Tensor, Tensor]:
+    def forward(self, e: Tensor) -> tuple[Tensor, ...]:
+        """``(t, logq)``, or ``(t, logq, storey_logits)`` with ``storeys > 0``."""
         y = self.out(self.fc(self.features(e)))
-        return y[:, :3], y[:, 3:]
+        if self.storeys:
+            return y[:, :3], y[:, 3:6], y[:, 6:]
+        return y[:, :3], y[:, 3:6]
 
 
 class _BasicBlock(nn.Module):

@@ -7,6 +7,13 @@ translation residual is taken in metres after de-normalisation (the scale Kendal
 initialisation was chosen for: with unit-scale residuals the rotation term, weighted
 e^3 = 20, drowns the translation term). Adam at 1e-4 with a StepLR (gamma 0.5). Batches
 follow :class:`PoseBatch`.
+
+**The storey term** (not in the paper; off unless the head outputs storey logits, e.g.
+``PoseHead(storeys=6)``): a cross-entropy of the head's storey logits against the batch's
+``floor`` labels, weighted by ``storey_weight``, and (``storey_anchor``) the height predicted
+as the training frames' mean height on the most likely storey plus the head's z output in
+metres. A car park's storeys are discrete and nearly identical; regressed from the L1 pose
+residual alone the height drifts to the building's middle (docs/localisation.md measures it).
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from pathlib import Path
 from typing import Any, TypedDict
 
 import torch
+import torch.nn.functional as F
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor, nn
 
@@ -74,11 +82,19 @@ class PoseRegressionTask(DownstreamTask):
         scheduler: optional scheduler factory (overrides ``lr_step``/``lr_gamma``).
         augment: train-time augmentation of the images before encoding (e.g.
             :class:`~blindkit.downstream.PoseAugmentation`; not with ``cache_latents``).
+        storey_weight: weight of the storey cross-entropy (heads with storey logits only).
+            At 1 the pose terms drowned it: PoseNet on the car park put 21 % of its own
+            training frames on the right storey; at 10, 100 % (docs/localisation.md).
+        storey_anchor: with storey logits, predict the height from the most likely storey's
+            mean training height plus the head's z output (metres); ``False`` keeps the
+            regressed height and uses the logits only for the cross-entropy.
     """
 
     t_mean: Tensor
     t_std: Tensor
     stats_ready: Tensor
+    storey_z: Tensor
+    storey_ready: Tensor
 
     def __init__(
         self,
@@ -99,6 +115,8 @@ class PoseRegressionTask(DownstreamTask):
         optimizer: OptimizerCallable | None = None,
         scheduler: LRSchedulerCallable | None = None,
         augment: nn.Module | None = None,
+        storey_weight: float = 10.0,
+        storey_anchor: bool = True,
     ) -> None:
         enc = load_encoder(encoder)
         head = head if head is not None else PoseHead(probe_channels(enc, image_size))
@@ -111,6 +129,12 @@ class PoseRegressionTask(DownstreamTask):
         self.register_buffer("t_mean", torch.zeros(3))
         self.register_buffer("t_std", torch.ones(3))
         self.register_buffer("stats_ready", torch.tensor(False))
+        self.storeys = int(getattr(head, "storeys", 0) or 0)
+        if storey_weight < 0:
+            raise ValueError(f"storey_weight must be >= 0, got {storey_weight}")
+        self.storey_weight, self.storey_anchor = float(storey_weight), bool(storey_anchor)
+        self.register_buffer("storey_z", torch.zeros(self.storeys))
+        self.register_buffer("storey_ready", torch.tensor(not (self.storeys and storey_anchor)))
         if translation_mean is not None or translation_std is not None:
             if translation_mean is None or translation_std is None:
                 raise ValueError("give both translation_mean and translation_std, or neither")
@@ -131,7 +155,36 @@ class PoseRegressionTask(DownstreamTask):
         self.t_std.copy_(std.float().clamp_min(self.min_std))
         self.stats_ready.fill_(True)
 
+    def set_storey_heights(self, heights: Tensor) -> None:
+        """Set the mean training height (metres) of each storey, ``(storeys,)``.
+
+        Raises:
+            ValueError: the shape is not ``(storeys,)`` or a storey has no height (NaN: no
+                training frame on it).
+        """
+        if heights.shape != (self.storeys,):
+            raise ValueError(
+                f"storey heights must be ({self.storeys},), one per storey logit of the head, "
+                f"got {tuple(heights.shape)}"
+            )
+        missing = torch.isnan(heights).nonzero().flatten().tolist()
+        if missing:
+            raise ValueError(
+                f"storeys {missing} have no training frames, so no height to anchor on; train on "
+                "every storey or use storey_anchor=False"
+            )
+        self.storey_z.copy_(heights.float())
+        self.storey_ready.fill_(True)
+
     def setup(self, stage: str) -> None:
+        if not bool(self.storey_ready) and self._trainer is not None:
+            dm = getattr(self.trainer, "datamodule", None)
+            if dm is None or not hasattr(dm, "storey_heights"):
+                raise ValueError(
+                    f"{type(self).__name__} with storey_anchor needs the storeys' heights: call "
+                    "set_storey_heights() or train with a datamodule that has storey_heights()"
+                )
+            self.set_storey_heights(dm.storey_heights(self.storeys))
         if not bool(self.stats_ready) and self._trainer is not None:
             dm = getattr(self.trainer, "datamodule", None)
             if dm is None or not hasattr(dm, "pose_statistics"):
@@ -143,22 +196,67 @@ class PoseRegressionTask(DownstreamTask):
         super().setup(stage)
 
     # ----------------------------------------------------------------- prediction
-    def pose_from_output(self, t_norm: Tensor, logq: Tensor) -> tuple[Tensor, Tensor]:
+    def translation(
+        self, t_norm: Tensor, logits: Tensor | None = None, storey: Tensor | None = None
+    ) -> Tensor:
+        """Metric positions from the head's outputs.
+
+        Args:
+            t_norm: the normalised translation output ``(B, 3)``.
+            logits: the storey logits ``(B, storeys)``, if the head has them.
+            storey: storeys to anchor the height on (training: the true ones); ``None``
+                takes the most likely storey of ``logits``.
+        """
+        t = t_norm * self.t_std + self.t_mean
+        if logits is None or not self.storey_anchor:
+            return t
+        k = logits.argmax(-1) if storey is None else storey.long()
+        z = self.storey_z[k] + t_norm[:, 2]
+        return torch.cat([t[:, :2], z[:, None].to(t.dtype)], 1)
+
+    def pose_from_output(
+        self, t_norm: Tensor, logq: Tensor, logits: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
         """Metric positions and unit quaternions (``w >= 0``) from the head's outputs."""
-        return t_norm * self.t_std + self.t_mean, quat_hemisphere(quat_normalize(quat_exp(logq)))
+        q = quat_hemisphere(quat_normalize(quat_exp(logq)))
+        return self.translation(t_norm, logits), q
 
     def predict_pose(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor]:
         """``(B, 3)`` positions and ``(B, 4)`` quaternions for a batch (images or latents)."""
         return self.pose_from_output(*self.head(self.latent(batch)))
 
+    def _storey_labels(self, batch: dict[str, Any]) -> Tensor:
+        if "floor" not in batch:
+            raise KeyError("a head with storey logits needs the batch's 'floor' labels")
+        floor = batch["floor"].long()
+        bad = floor[(floor < 0) | (floor >= self.storeys)]
+        if bad.numel():
+            raise ValueError(
+                f"floor label {int(bad[0])} is outside the head's {self.storeys} storeys "
+                f"(0..{self.storeys - 1})"
+            )
+        return floor
+
     # ----------------------------------------------------------------- steps
     def compute_loss(self, batch: dict[str, Any], stage: str) -> Tensor:
-        t_norm, logq = self.head(self.latent(batch))
+        out = self.head(self.latent(batch))
+        t_norm, logq = out[0], out[1]
+        logits = out[2].float() if self.storeys else None
+        storey = self._storey_labels(batch) if self.storeys else None
         # The head predicts normalised positions; L_t is measured in metres, the scale for
-        # which Kendall's s_x = 0, s_q = -3 initialisation balances the two terms.
-        t_metric = t_norm * self.t_std + self.t_mean
+        # which Kendall's s_x = 0, s_q = -3 initialisation balances the two terms. With the
+        # storey term the height is anchored on the true storey here, the predicted one below.
+        t_metric = self.translation(t_norm, logits, storey)
         target_q = quat_log(batch["quaternion"].float())
         total, l_t, l_q = self.loss(t_metric, logq, batch["translation"].float(), target_q)
+        if logits is not None and storey is not None:
+            l_s = F.cross_entropy(logits, storey)
+            total = total + self.storey_weight * l_s
+            on = stage == "train"
+            b = t_norm.shape[0]
+            self.log(f"{stage}/loss_storey", l_s.detach(), on_step=on, on_epoch=not on, batch_size=b)
+            acc = (logits.detach().argmax(-1) == storey).float().mean()
+            self.log(f"{stage}/storey_acc", acc, on_step=on, on_epoch=not on, batch_size=b)
         if not bool(torch.isfinite(total.detach())):
             raise FloatingPointError(f"non-finite pose loss at step {self.global_step} ({stage})")
         b = t_norm.shape[0]
@@ -181,7 +279,9 @@ class PoseRegressionTask(DownstreamTask):
             self.log("train/s_x", self.loss.s_x.detach(), on_step=True, batch_size=b)
             self.log("train/s_q", self.loss.s_q.detach(), on_step=True, batch_size=b)
         else:
-            t, q = self.pose_from_output(t_norm.detach(), logq.detach())
+            t, q = self.pose_from_output(
+                t_norm.detach(), logq.detach(), None if logits is None else logits.detach()
+            )
             self.pose_metric.update(t, q, batch["translation"].float(), batch["quaternion"].float())
         return total
 
@@ -239,6 +339,10 @@ class PoseNetTask(PoseRegressionTask):
         lr_gamma: StepLR factor.
         augment: train-time augmentation of the images (e.g.
             :class:`~blindkit.downstream.PoseAugmentation`).
+        storeys: storey logits of the head (0: the paper's PoseNet; see the storey term of
+            :class:`PoseRegressionTask`).
+        storey_weight: weight of the storey cross-entropy.
+        storey_anchor: anchor the height on the most likely storey.
     """
 
     def __init__(
@@ -256,11 +360,16 @@ class PoseNetTask(PoseRegressionTask):
         lr_step: int = 30,
         lr_gamma: float = 0.5,
         augment: nn.Module | None = None,
+        storeys: int = 0,
+        storey_weight: float = 10.0,
+        storey_anchor: bool = True,
     ) -> None:
         net = backbone if backbone is not None else ResNetBackbone()
         if weights is not None:
             load_backbone_weights(net, weights)
-        head = PoseHead(net.out_channels, convs=0, pool=1, hidden=hidden, dropout=dropout)
+        head = PoseHead(
+            net.out_channels, convs=0, pool=1, hidden=hidden, dropout=dropout, storeys=storeys
+        )
         super().__init__(
             net,
             head,
@@ -274,6 +383,8 @@ class PoseNetTask(PoseRegressionTask):
             lr_gamma=lr_gamma,
             freeze_encoder=False,
             augment=augment,
+            storey_weight=storey_weight,
+            storey_anchor=storey_anchor,
         )
 
 

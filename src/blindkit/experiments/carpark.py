@@ -172,29 +172,35 @@ def _pose_models(
     }
     plots: dict[str, Any] = {}
 
-    def data_for(model: str, key: Key) -> Dataset[Any]:
-        return frames[key] if model == "posenet" else latents[model][key]
+    def data_for(model: str, key: Key, training: bool = False) -> Dataset[Any]:
+        # Heads train on the frames when they are augmented (the warps must reach the
+        # encoder's input) and are scored on the cached latents, which are the same thing.
+        images = model == "posenet" or (training and p.pose_augment)
+        return frames[key] if images else latents[model][key]
 
     def floors_subset(ds: Dataset[Any], floor: int) -> Dataset[Any]:
         fl = ds.items["floor"] if isinstance(ds, LatentFrames) else ds.poses["floor"]  # type: ignore[attr-defined]
         idx = (fl == floor).nonzero().squeeze(1).tolist()
         return torch.utils.data.Subset(ds, idx)
 
-    def train(model: str, ds: Dataset[Any], epochs_head: int, epochs_pn: int) -> PoseRegressionTask:
+    def train(
+        model: str, ds: Dataset[Any], epochs_head: int, epochs_pn: int, storeys: int = 0
+    ) -> PoseRegressionTask:
         s = time.perf_counter()
         if model == "posenet":
-            task = fit_posenet(ds, epochs_pn, p, seed)  # type: ignore[arg-type]
+            task = fit_posenet(ds, epochs_pn, p, seed, storeys)  # type: ignore[arg-type]
         else:
-            task = fit_head(ckpts[model], ds, epochs_head, p, seed)  # type: ignore[arg-type]
+            task = fit_head(ckpts[model], ds, epochs_head, p, seed, storeys)  # type: ignore[arg-type]
         timings[f"fit_{model}"] = timings.get(f"fit_{model}", 0.0) + time.perf_counter() - s
         return task
 
     # Table I: cross-floor.
     for model in MODELS:
-        full = data_for(model, ("floor", "D1T1", "centre"))
-        train_ds = _materialise(floors_subset(full, 2))
+        key = ("floor", "D1T1", "centre")
+        train_ds = _materialise(floors_subset(data_for(model, key, training=True), 2))
         task = train(model, train_ds, p.head_epochs_floor, p.posenet_epochs_floor)
-        row = {"training": pose_errors(*predict(task, train_ds)[:4]).summary()["median_t2d"]}
+        seen = _materialise(floors_subset(data_for(model, key), 2))
+        row = {"training": pose_errors(*predict(task, seen)[:4]).summary()["median_t2d"]}
         for run in RUNS:
             pt, pq, tt, tq, _ = predict(
                 task, floors_subset(data_for(model, ("floor", run, "centre")), 1)
@@ -208,11 +214,13 @@ def _pose_models(
     # Tables II and III and the distractor run D1T3: cross-run, per camera.
     for model in MODELS:
         for cam in CAMERAS:
+            # Tables II/III train on every storey: the storey term applies (Table I has one).
             task = train(
                 model,
-                data_for(model, ("run", "D1T2", cam)),
+                data_for(model, ("run", "D1T2", cam), training=True),
                 p.head_epochs_run,
                 p.posenet_epochs_run,
+                storeys=p.floors if p.storey_weight > 0 else 0,
             )
             preds = {}
             for table, run in CROSSRUN:

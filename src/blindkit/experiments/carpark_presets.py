@@ -49,6 +49,10 @@ class Preset:
         seeds: training seeds (``seed``, ``seed + 1``, ...): encoders and pose models are
             retrained with each on the same data, and every cell is reported as mean and
             standard deviation over them.
+        pose_augment: train every pose model (PoseNet and the heads, which then encode the
+            warped frames on the fly) with :class:`~blindkit.downstream.PoseAugmentation`.
+        storey_weight: weight of the storey term of the Tables II/III pose models (0: none,
+            the paper's models; see :class:`~blindkit.downstream.PoseRegressionTask`).
     """
 
     name: str
@@ -78,6 +82,8 @@ class Preset:
     threads: int | None
     floors: int = 6
     seeds: int = 1
+    pose_augment: bool = False
+    storey_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if self.seeds < 1:

@@ -18,11 +18,13 @@ from torch.utils.data import DataLoader, Dataset
 from blindkit.data.overlay_set import OverlaySet
 from blindkit.downstream import (
     LatentFrames,
+    PoseAugmentation,
     PoseFrames,
     PoseHead,
     PoseNetTask,
     PoseRegressionTask,
     ResNetBackbone,
+    storey_heights,
 )
 from blindkit.downstream.metrics import pose_errors
 from blindkit.engine import build_trainer
@@ -168,11 +170,14 @@ def fit_pose(
 ) -> PoseRegressionTask:
     """Train ``task`` for ``epochs`` on ``train`` (frames or latents) with the preset's trainer.
 
-    The translation normalisation comes from ``train``; the loader is shuffled with ``seed``.
+    The translation normalisation (and, for a head with storey logits, each storey's mean
+    height) comes from ``train``; the loader is shuffled with ``seed``.
     """
     items = train.items if isinstance(train, LatentFrames) else train.poses  # type: ignore[attr-defined]
     t = items["translation"]
     task.set_translation_stats(t.mean(0), t.std(0))
+    if task.storeys and task.storey_anchor:
+        task.set_storey_heights(storey_heights(items["floor"], t, task.storeys))
     g = torch.Generator().manual_seed(seed)
     loader = DataLoader(
         train,
@@ -185,26 +190,53 @@ def fit_pose(
     return task.eval()
 
 
-def fit_posenet(train: PoseFrames, epochs: int, p: Preset, seed: int) -> PoseRegressionTask:
-    """PoseNet from scratch on the training frames."""
+def _augment(p: Preset) -> PoseAugmentation | None:
+    return PoseAugmentation() if p.pose_augment else None
+
+
+def fit_posenet(
+    train: PoseFrames, epochs: int, p: Preset, seed: int, storeys: int = 0
+) -> PoseRegressionTask:
+    """PoseNet from scratch on the training frames (``storeys``: the storey term's logits)."""
     pl.seed_everything(seed, workers=True, verbose=False)
     task = PoseNetTask(
         ResNetBackbone(widths=p.posenet_widths),
         hidden=p.posenet_hidden,
         lr=p.pose_lr,
         lr_step=max(1, epochs // 3),
+        augment=_augment(p),
+        storeys=storeys,
+        storey_weight=p.storey_weight,
     )
     return fit_pose(task, train, epochs, p, seed)
 
 
 def fit_head(
-    ckpt: Path, train: LatentFrames, epochs: int, p: Preset, seed: int
+    ckpt: Path,
+    train: LatentFrames | PoseFrames,
+    epochs: int,
+    p: Preset,
+    seed: int,
+    storeys: int = 0,
 ) -> PoseRegressionTask:
-    """A pose head on the frozen encoder of ``ckpt``, trained on its cached latents."""
+    """A pose head on the frozen encoder of ``ckpt``.
+
+    On cached latents (``LatentFrames``), or on the frames themselves (``PoseFrames``), which
+    the preset's augmentation warps before the frozen encoder sees them.
+    """
     pl.seed_everything(seed, workers=True, verbose=False)
-    channels = int(train.latents.shape[1])
-    head = PoseHead(channels, channels=p.head_channels, hidden=p.head_hidden)
-    task = PoseRegressionTask(str(ckpt), head, lr=p.pose_lr, lr_step=max(1, epochs // 3))
+    head = PoseHead(
+        2 * p.vq_embed_dim, channels=p.head_channels, hidden=p.head_hidden, storeys=storeys
+    )
+    images = isinstance(train, PoseFrames)
+    task = PoseRegressionTask(
+        str(ckpt),
+        head,
+        lr=p.pose_lr,
+        lr_step=max(1, epochs // 3),
+        augment=_augment(p) if images else None,
+        storey_weight=p.storey_weight,
+    )
     return fit_pose(task, train, epochs, p, seed)
 
 

@@ -18,16 +18,18 @@ small:
   head_channels: 64
   head_hidden: 256
   head_epochs_floor: 100
-  head_epochs_run: 40
+  head_epochs_run: 100
   posenet_widths: [16, 32, 64, 128]
   posenet_hidden: 256
   posenet_epochs_floor: 100
-  posenet_epochs_run: 25
+  posenet_epochs_run: 100
   pose_batch: 32
   pose_lr: 3.0e-4
   precision: auto
   accelerator: cpu
   threads: 1
+  pose_augment: true   # pose-preserving warps for every pose model (docs/localisation.md)
+  storey_weight: 10.0  # the storey term of the Tables II/III models (0: the paper's heads)
 
 # The full protocol for a GPU: 128 px, 2500-4000 frames per camera and run, the paper's
 # 100 (Table I) and 500 (Tables II/III) epochs at lr 1e-4.
@@ -84,3 +86,5 @@ smoke:
   accelerator: cpu
   threads: 1
   floors: 3
+  pose_augment: true
+  storey_weight: 10.0
