@@ -9,6 +9,10 @@ the training frames with the re-drive separates "cannot learn" from "memorises".
     blindkit data carpark --out /tmp/loc --size 64 --runs D1T1,D1T2 --cameras centre
         --spacing 1.0 --floor-cues   # (one line)
     python tools/diagnose_localisation.py /tmp/loc --epochs 25,100 --augment none,geo
+    python tools/diagnose_localisation.py /tmp/loc --epochs 100 --augment geo --storey 0,1,10
+
+``--storey W`` trains with the storey term of ``PoseRegressionTask`` at weight W (0: none, the
+paper's PoseNet; one storey logit per floor, the height anchored on the predicted storey).
 """
 
 from __future__ import annotations
@@ -47,43 +51,53 @@ def main() -> None:
     ap.add_argument("--test", default="D1T1/centre")
     ap.add_argument("--epochs", default="25,100", help="comma-separated")
     ap.add_argument("--augment", default="none,geo", help=f"comma-separated, from {list(AUGMENT)}")
+    ap.add_argument("--storey", default="0", help="comma-separated storey-term weights (0: off)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     torch.set_num_threads(1)
     p = PRESETS["small"]
     train, test = PoseFrames(args.root, args.train), PoseFrames(args.root, args.test)
     half = 0.5 * CarparkLayout().floor_height
-    for aug in args.augment.split(","):
-        for epochs in (int(e) for e in args.epochs.split(",")):
-            pl.seed_everything(args.seed, workers=True, verbose=False)
-            kw = AUGMENT[aug]
-            task = PoseNetTask(
-                ResNetBackbone(widths=p.posenet_widths),
-                hidden=p.posenet_hidden,
-                lr=p.pose_lr,
-                lr_step=max(1, epochs // 3),
-                augment=None if kw is None else PoseAugmentation(**kw),
-            )
-            t0 = time.perf_counter()
-            task = fit_pose(task, train, epochs, p, args.seed)
-            row: dict[str, object] = {
-                "augment": aug,
-                "epochs": epochs,
-                "fit_s": round(time.perf_counter() - t0),
-                "load": round(os.getloadavg()[0], 1),
+    storeys = int(train.poses["floor"].max()) + 1
+    settings = [
+        (aug, int(e), float(w))
+        for aug in args.augment.split(",")
+        for e in args.epochs.split(",")
+        for w in args.storey.split(",")
+    ]
+    for aug, epochs, weight in settings:
+        pl.seed_everything(args.seed, workers=True, verbose=False)
+        kw = AUGMENT[aug]
+        task = PoseNetTask(
+            ResNetBackbone(widths=p.posenet_widths),
+            hidden=p.posenet_hidden,
+            lr=p.pose_lr,
+            lr_step=max(1, epochs // 3),
+            augment=None if kw is None else PoseAugmentation(**kw),
+            storeys=storeys if weight > 0 else 0,
+            storey_weight=weight if weight > 0 else 10.0,
+        )
+        t0 = time.perf_counter()
+        task = fit_pose(task, train, epochs, p, args.seed)
+        row: dict[str, object] = {
+            "augment": aug,
+            "epochs": epochs,
+            "storey_weight": weight,
+            "fit_s": round(time.perf_counter() - t0),
+            "load": round(os.getloadavg()[0], 1),
+        }
+        for name, ds in (("train", train), ("test", test)):
+            pt, pq, tt, tq, _ = predict(task, ds)
+            s = pose_errors(pt, pq, tt, tq).summary()
+            dz = (pt[:, 2] - tt[:, 2]).abs()
+            row[name] = {
+                "median_t": round(s["median_t"], 2),
+                "median_t2d": round(s["median_t2d"], 2),
+                "median_rot": round(s["median_rot"], 1),
+                "storey": round(float((dz < half).float().mean()), 3),
+                "z_mae": round(float(dz.mean()), 2),
             }
-            for name, ds in (("train", train), ("test", test)):
-                pt, pq, tt, tq, _ = predict(task, ds)
-                s = pose_errors(pt, pq, tt, tq).summary()
-                dz = (pt[:, 2] - tt[:, 2]).abs()
-                row[name] = {
-                    "median_t": round(s["median_t"], 2),
-                    "median_t2d": round(s["median_t2d"], 2),
-                    "median_rot": round(s["median_rot"], 1),
-                    "storey": round(float((dz < half).float().mean()), 3),
-                    "z_mae": round(float(dz.mean()), 2),
-                }
-            print(json.dumps(row), flush=True)
+        print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":
