@@ -2,7 +2,8 @@
 # one preset per top-level key, one setting a line; every key is checked against Preset's
 # fields and types when blindkit loads this file.
 
-# A 2-core CPU in under 30 minutes (one seed): 64 px, a frame every metre, short trainings.
+# A 2-core CPU, one seed: 64 px, a frame every metre, short trainings. About 57 minutes from
+# nothing on an AVX2-only EPYC in fp32 (2026-12-18; the target is 30, see docs/localisation.md).
 small:
   size: 64
   floor_spacing: 0.5
