@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import lightning.pytorch as pl
 import pytest
 import torch
 
@@ -29,3 +32,20 @@ def coco128_root() -> Path:
     if not (COCO128 / "annotations" / "instances_train2017.json").is_file():
         pytest.skip(f"real-data tier: {COCO128} is absent (it lives beside the repository)")
     return COCO128
+
+
+@pytest.fixture
+def quiet_trainer() -> Callable[..., pl.Trainer]:
+    """A factory of CPU Trainers without logger, checkpoints, progress bar or summary."""
+
+    def make(**kw: Any) -> pl.Trainer:
+        quiet = dict(
+            accelerator="cpu",
+            logger=False,
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+        )
+        return pl.Trainer(**{**quiet, **kw})
+
+    return make

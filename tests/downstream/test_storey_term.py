@@ -39,21 +39,14 @@ def _task(storey_weight: float, **kw) -> PoseRegressionTask:
     return PoseRegressionTask(nn.Identity(), head, lr=3e-3, storey_weight=storey_weight, **kw)
 
 
-def _fit(task: PoseRegressionTask, train: LatentFrames, epochs: int = 30) -> PoseRegressionTask:
+def _fit(task: PoseRegressionTask, train: LatentFrames, trainer, epochs: int = 30):
     pl.seed_everything(0, verbose=False)
     t = train.items["translation"]
     task.set_translation_stats(t.mean(0), t.std(0))
     if task.storey_anchor:
         task.set_storey_heights(storey_heights(train.items["floor"], t, STOREYS))
     loader = torch.utils.data.DataLoader(train, batch_size=32, shuffle=True)
-    pl.Trainer(
-        max_epochs=epochs,
-        accelerator="cpu",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-    ).fit(task, loader)
+    trainer(max_epochs=epochs).fit(task, loader)
     return task.eval()
 
 
@@ -64,13 +57,13 @@ def _storey_rate(task: PoseRegressionTask, data: LatentFrames) -> float:
     return float(((t[:, 2] - b["translation"][:, 2]).abs() < HEIGHT / 2).float().mean())
 
 
-def test_the_storey_term_finds_the_storey_on_held_out_frames():
+def test_the_storey_term_finds_the_storey_on_held_out_frames(quiet_trainer):
     train, test = _frames(384, 0), _frames(256, 1)
-    task = _fit(_task(10.0), train)
+    task = _fit(_task(10.0), train, quiet_trainer)
     assert _storey_rate(task, test) > 0.9
     # Without the cross-entropy the logits get no gradient (the anchor takes their argmax):
     # the storey is then a guess, near 1/6.
-    blind = _fit(_task(0.0), train)
+    blind = _fit(_task(0.0), train, quiet_trainer)
     assert _storey_rate(blind, test) < 0.4
 
 
@@ -92,7 +85,7 @@ def test_anchored_height_is_the_storey_height_plus_the_head_output():
     assert torch.equal(free.translation(t_norm, logits), t_norm)
 
 
-def test_storey_errors_name_the_label_and_the_storeys():
+def test_storey_errors_name_the_label_and_the_storeys(quiet_trainer):
     with pytest.raises(ValueError, match="storeys must be 0"):
         PoseHead(4, storeys=1)
     task = _task(1.0)
@@ -108,21 +101,14 @@ def test_storey_errors_name_the_label_and_the_storeys():
     with pytest.raises(ValueError, match="floor label 7 is outside the head's 6 storeys"):
         task.compute_loss(batch, "val")
     with pytest.raises(ValueError, match="needs the storeys' heights"):
-        _fit_without_heights()
+        _fit_without_heights(quiet_trainer)
 
 
-def _fit_without_heights():
+def _fit_without_heights(trainer):
     task = _task(1.0)
     task.set_translation_stats(torch.zeros(3), torch.ones(3))
     loader = torch.utils.data.DataLoader(_frames(8, 0), batch_size=4)
-    pl.Trainer(
-        max_epochs=1,
-        accelerator="cpu",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-    ).fit(task, loader)
+    trainer(max_epochs=1).fit(task, loader)
 
 
 def test_posenet_builds_the_storey_head():

@@ -176,23 +176,31 @@ class PoseRegressionTask(DownstreamTask):
         self.storey_z.copy_(heights.float())
         self.storey_ready.fill_(True)
 
+    def _from_datamodule(self, method: str, needs: str, fix: str) -> Any:
+        """The training datamodule's ``method``, or a clear error saying what is missing."""
+        dm = getattr(self.trainer, "datamodule", None)
+        if dm is None or not hasattr(dm, method):
+            raise ValueError(
+                f"{type(self).__name__} needs {needs}: {fix}, or train with a datamodule that "
+                f"has {method}()"
+            )
+        return getattr(dm, method)
+
     def setup(self, stage: str) -> None:
         if not bool(self.storey_ready) and self._trainer is not None:
-            dm = getattr(self.trainer, "datamodule", None)
-            if dm is None or not hasattr(dm, "storey_heights"):
-                raise ValueError(
-                    f"{type(self).__name__} with storey_anchor needs the storeys' heights: call "
-                    "set_storey_heights() or train with a datamodule that has storey_heights()"
-                )
-            self.set_storey_heights(dm.storey_heights(self.storeys))
+            heights = self._from_datamodule(
+                "storey_heights",
+                "the storeys' heights (storey_anchor)",
+                "call set_storey_heights()",
+            )
+            self.set_storey_heights(heights(self.storeys))
         if not bool(self.stats_ready) and self._trainer is not None:
-            dm = getattr(self.trainer, "datamodule", None)
-            if dm is None or not hasattr(dm, "pose_statistics"):
-                raise ValueError(
-                    f"{type(self).__name__} needs translation statistics: pass translation_mean "
-                    "and translation_std, or train with a datamodule that has pose_statistics()"
-                )
-            self.set_translation_stats(*dm.pose_statistics())
+            stats = self._from_datamodule(
+                "pose_statistics",
+                "translation statistics",
+                "pass translation_mean and translation_std",
+            )
+            self.set_translation_stats(*stats())
         super().setup(stage)
 
     # ----------------------------------------------------------------- prediction
@@ -254,7 +262,9 @@ class PoseRegressionTask(DownstreamTask):
             total = total + self.storey_weight * l_s
             on = stage == "train"
             b = t_norm.shape[0]
-            self.log(f"{stage}/loss_storey", l_s.detach(), on_step=on, on_epoch=not on, batch_size=b)
+            self.log(
+                f"{stage}/loss_storey", l_s.detach(), on_step=on, on_epoch=not on, batch_size=b
+            )
             acc = (logits.detach().argmax(-1) == storey).float().mean()
             self.log(f"{stage}/storey_acc", acc, on_step=on, on_epoch=not on, batch_size=b)
         if not bool(torch.isfinite(total.detach())):
