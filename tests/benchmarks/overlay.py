@@ -12,7 +12,9 @@ Prints ONE JSON line:
   shared CPU, intra-op threads wait on busy sibling cores);
 * ``fraction_of_step_128``: batched compositing time divided by one :class:`BlindTask`
   training step (forward, backward, Adam) at batch 64, 128 px, default ``VQVAE2`` sizes, both in
-  fp32 (``"precision": "32-true"``); ``fraction_of_step_128_bf16`` divides by a bf16-mixed step.
+  fp32 (``"precision": "32-true"``); ``fraction_of_step_128_bf16`` divides by a bf16-mixed step,
+  measured only where the device computes in bf16 (:func:`blindkit.precision.native_bf16`;
+  elsewhere ``null``: an emulated bf16 step is 14-22x slower than fp32 and says nothing).
 
 Run: ``python tests/benchmarks/overlay.py [--device cuda] [--repeats 7] [--steps 3]``. The
 OpenCV side always runs on the CPU (one thread, as in a worker); kornia runs on ``--device``.
@@ -35,6 +37,7 @@ import torch
 
 from blindkit.data.overlay import Overlay
 from blindkit.models import VQVAE2
+from blindkit.precision import native_bf16
 from blindkit.tasks import BlindTask
 
 BATCH, BANK, CANVAS = 64, 256, 64
@@ -155,14 +158,15 @@ def main() -> None:
     k128_1, _ = _compositing(128, device, args.repeats)
     torch.set_num_threads(threads)
     step32 = _train_step(device, args.steps, bf16=False)
-    step16 = _train_step(device, args.steps, bf16=True)
+    bf16 = native_bf16("gpu" if device.type == "cuda" else "cpu")
+    step16 = _train_step(device, args.steps, bf16=True) if bf16 else None
     print(
         json.dumps(
             {
                 "speedup_vs_opencv_128": round(cv128 / k128, 3),
                 "speedup_vs_opencv_256": round(cv256 / k256, 3),
                 "fraction_of_step_128": round(k128 / step32, 4),
-                "fraction_of_step_128_bf16": round(k128 / step16, 4),
+                "fraction_of_step_128_bf16": round(k128 / step16, 4) if step16 else None,
                 "speedup_vs_opencv_128_kornia_1thread": round(cv128 / k128_1, 3),
                 "precision": "32-true",
                 "kornia_ms_128": round(k128 * 1e3, 2),
@@ -171,7 +175,7 @@ def main() -> None:
                 "opencv_ms_128": round(cv128 * 1e3, 2),
                 "opencv_ms_256": round(cv256 * 1e3, 2),
                 "step_ms_128_fp32": round(step32 * 1e3, 1),
-                "step_ms_128_bf16": round(step16 * 1e3, 1),
+                "step_ms_128_bf16": round(step16 * 1e3, 1) if step16 else None,
                 "batch": BATCH,
                 "device": str(device)
                 if device.type != "cuda"

@@ -93,8 +93,16 @@ def _compare(ov: Overlay, image: torch.Tensor, rgb: torch.Tensor, mask: torch.Te
     return got
 
 
+@pytest.fixture(params=["views", "scatter"])
+def blend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run a test through both blend paths; the accelerators' scatter is forced on the CPU."""
+    if request.param == "scatter":
+        monkeypatch.setattr(Overlay, "_blend_views", staticmethod(Overlay._blend_scatter))
+    return str(request.param)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_border_rotated_flipped_overlapping(seed: int) -> None:
+def test_border_rotated_flipped_overlapping(seed: int, blend: str) -> None:
     # translate 1.0 puts centres anywhere (objects cut by every border), large objects and
     # up to four per image overlap, half of them mirrored, rotated up to 40 degrees.
     ov = Overlay(k_min=0, k_max=4, scale=(0.3, 0.9), rotation=40.0, translate=1.0, flip=0.5)
@@ -105,7 +113,7 @@ def test_border_rotated_flipped_overlapping(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", [3, 4])
-def test_soft_masks_feather_jitter_threshold(seed: int) -> None:
+def test_soft_masks_feather_jitter_threshold(seed: int, blend: str) -> None:
     ov = Overlay(
         k_min=1,
         k_max=3,
@@ -136,6 +144,21 @@ def test_uint8_bank_one_object_each_and_objects_off_the_image() -> None:
     _compare(
         ov, torch.rand(12, 3, 32, 32, generator=torch.Generator().manual_seed(1)), rgb, mask, 6
     )
+
+
+def test_strided_and_channels_last_images_composite_like_contiguous_ones() -> None:
+    # The CPU path writes through strided views of a contiguous copy: the input's own layout
+    # (channels-last, a slice of a larger batch) must not leak into where it writes.
+    ov = Overlay(k_min=1, k_max=3, scale=(0.3, 0.9), rotation=30.0, translate=1.0)
+    rgb, mask = _ellipse_bank()
+    big = torch.rand(12, 3, 40, 56, generator=torch.Generator().manual_seed(7))
+    image = big[::2]
+    ref = ov(image.contiguous(), rgb, mask, generator=torch.Generator().manual_seed(8))
+    for variant in (image, image.contiguous(memory_format=torch.channels_last)):
+        got = ov(variant, rgb, mask, generator=torch.Generator().manual_seed(8))
+        assert torch.equal(got.overlay, ref.overlay) and torch.equal(got.mask, ref.mask)
+        assert torch.equal(got.soft_mask, ref.soft_mask)
+    assert torch.equal(big[::2], image)  # the input is never written
 
 
 def test_plan_keeps_every_support_inside_its_crop() -> None:

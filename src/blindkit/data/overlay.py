@@ -11,7 +11,9 @@ Only each object's destination box is warped and blended ("crop and paste"), not
 canvas: the boxes are planned on the host from the drawn parameters (the extent of the warped
 cut-out canvas, clipped to the image), objects of one slot are grouped by box size, and each
 group is warped by **one** ``grid_sample`` call on padded crops of the group's largest box,
-then blended into the canvas by one gather and one scatter of those crops. Colour and alpha
+then blended into the canvas: on a CPU through one strided view per crop, updated by
+``torch._foreach_*`` calls (one dispatch per group), on an accelerator by one flat gather and
+one scatter of the crops. Colour and alpha
 travel through the same call (premultiplied), so image and mask get exactly the same
 transform. The output equals warping and blending whole canvases (checked to 1/255 in
 ``tests/data/test_overlay_crop.py``) at a fraction of the work. The module is pure tensor
@@ -113,6 +115,7 @@ class _DevicePlan(NamedTuple):
     ints: Tensor  # CropPlan.ints on the device
     coeffs: Tensor  # CropPlan.coeffs on the device, in the image dtype
     chan: Tensor  # (1, 3, 1, 1) channel offsets of a flattened (B, 3, H, W) canvas
+    host: list[list[int]]  # CropPlan.ints[:, 4:6] as host ints: the crops' flat offsets
 
 
 def _first_last(rows: Tensor, cols: Tensor) -> Tensor:
@@ -307,10 +310,9 @@ class Overlay(nn.Module):
         ``canvases`` are ``(out, soft_mask, mask, rows_on, cols_on)``: the last two collect,
         per listed object, which crop rows and columns it covers (for its box).
         """
-        out, soft_c, mask_c, rows_on, cols_on = canvases
-        s0, s1, sh, sw, first = group
+        out, _, _, rows_on, cols_on = canvases
+        s0, s1, sh, sw, _ = group
         dev, dt = out.device, out.dtype
-        n, w = s1 - s0, out.shape[-1]
         # grid[..., k] = c0 u + c1 v + c2 for crop pixel (u, v): two broadcast multiply-adds.
         c = plan.coeffs[s0:s1].unsqueeze(1).unsqueeze(1)  # (n, 1, 1, 2, 3)
         u = torch.arange(sw, device=dev, dtype=dt).view(1, 1, sw, 1)
@@ -330,6 +332,68 @@ class Overlay(nn.Module):
             soft = soft * on
         if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
             premult = premult * (soft / a.clamp_min(1e-6))
+        if out.device.type == "cpu":
+            self._blend_views(canvases[:3], premult, soft, on.to(dt), plan, group)
+        else:
+            self._blend_scatter(canvases[:3], premult, soft, on.to(dt), plan, group)
+        # on = a > threshold, so a row (column) holds the object where its largest a does;
+        # float max reductions are several times faster than boolean any() on a CPU.
+        rows_on[s0:s1, :sh] = a[:, 0].amax(2) > self.binary_threshold
+        cols_on[s0:s1, :sw] = a[:, 0].amax(1) > self.binary_threshold
+
+    @staticmethod
+    def _blend_views(
+        canvases: tuple[Tensor, ...],
+        premult: Tensor,
+        soft: Tensor,
+        on: Tensor,
+        plan: _DevicePlan,
+        group: _GroupSpec,
+    ) -> None:
+        """Blend one group's crops through views of the canvases (the CPU path).
+
+        A group holds at most one object per image (one slot), so its crop views never
+        overlap and each ``torch._foreach_*`` call updates all of them in one dispatch, with
+        no index tensors: on a CPU the flat gather and scatter of :meth:`_blend_scatter`
+        cost more than the blend itself (``tests/benchmarks/overlay.py``).
+        """
+        out, soft_c, mask_c = canvases
+        s0, s1, sh, sw, first = group
+        keep = 1 - soft  # x' = x (1 - a) + premult; the soft mask composites the same way
+        # One strided view per crop, at the flat offsets the plan holds (the canvases are
+        # contiguous: ``out`` is a clone, the masks are new zeros).
+        w, hw = out.shape[-1], out.shape[-1] * out.shape[-2]
+        size3, stride3, size1, stride1 = (3, sh, sw), (hw, w, 1), (1, sh, sw), (hw, w, 1)
+        dst = [out.as_strided(size3, stride3, o3) for _, o3 in plan.host[s0:s1]]
+        dst_soft = [soft_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
+        dst_mask = [mask_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
+        keep_l, soft_l = keep.unbind(0), soft.unbind(0)
+        torch._foreach_mul_(dst, keep_l)
+        torch._foreach_add_(dst, premult.unbind(0))
+        if first:  # nothing pasted here yet: the canvases hold zeros
+            torch._foreach_copy_(dst_soft, soft_l)
+            torch._foreach_copy_(dst_mask, on.unbind(0))
+        else:
+            torch._foreach_mul_(dst_soft, keep_l)
+            torch._foreach_add_(dst_soft, soft_l)
+            torch._foreach_maximum_(dst_mask, on.unbind(0))
+
+    @staticmethod
+    def _blend_scatter(
+        canvases: tuple[Tensor, ...],
+        premult: Tensor,
+        soft: Tensor,
+        on: Tensor,
+        plan: _DevicePlan,
+        group: _GroupSpec,
+    ) -> None:
+        """Blend one group's crops by one flat gather and one scatter (the accelerator path).
+
+        On a GPU a handful of kernels over index tensors beats one kernel per crop view.
+        """
+        out, soft_c, mask_c = canvases
+        s0, s1, sh, sw, first = group
+        dev, n, w = out.device, s1 - s0, out.shape[-1]
         # Flat indices of the crop pixels in the (B, 1, H, W) and (B, 3, H, W) canvases.
         pix = torch.arange(sh, device=dev).view(sh, 1) * w + torch.arange(sw, device=dev)
         idx1 = (plan.ints[s0:s1, 4].view(n, 1, 1) + pix).view(-1)
@@ -337,17 +401,15 @@ class Overlay(nn.Module):
         flat = out.view(-1)
         bg = flat.index_select(0, idx3).view(n, 3, sh, sw)
         flat.index_copy_(0, idx3, torch.addcmul(premult, bg, 1 - soft).view(-1))
-        soft_flat, mask_flat, on_f = soft_c.view(-1), mask_c.view(-1), on.to(dt)
+        soft_flat, mask_flat = soft_c.view(-1), mask_c.view(-1)
         if first:  # nothing pasted here yet: the canvases hold zeros
             soft_flat.index_copy_(0, idx1, soft.reshape(-1))
-            mask_flat.index_copy_(0, idx1, on_f.view(-1))
+            mask_flat.index_copy_(0, idx1, on.view(-1))
         else:
             prev = soft_flat.index_select(0, idx1).view_as(soft)
             soft_flat.index_copy_(0, idx1, (1 - (1 - prev) * (1 - soft)).view(-1))
-            prev = mask_flat.index_select(0, idx1).view_as(on_f)
-            mask_flat.index_copy_(0, idx1, torch.maximum(prev, on_f).view(-1))
-        rows_on[s0:s1, :sh] = on[:, 0].any(2)
-        cols_on[s0:s1, :sw] = on[:, 0].any(1)
+            prev = mask_flat.index_select(0, idx1).view_as(on)
+            mask_flat.index_copy_(0, idx1, torch.maximum(prev, on).view(-1))
 
     def forward(
         self,
@@ -388,8 +450,9 @@ class Overlay(nn.Module):
         if p.index.shape != (b, self.k_max):
             raise ValueError(f"params hold {tuple(p.index.shape)} slots, not ({b}, {self.k_max})")
         valid = p.index >= 0
-        out = image.clone()
-        soft_mask, mask = torch.zeros_like(image[:, :1]), torch.zeros_like(image[:, :1])
+        out = image.clone(memory_format=torch.contiguous_format)  # crop views assume it
+        soft_mask = torch.zeros(b, 1, h, w, device=dev, dtype=dt)
+        mask = torch.zeros(b, 1, h, w, device=dev, dtype=dt)
         boxes = torch.full((b, self.k_max, 4), -1.0, device=dev, dtype=dt)
         zoom = p.scale[valid].double() * (min(h, w) / max(ch, cw))
         mats = affine_matrices(
@@ -399,10 +462,12 @@ class Overlay(nn.Module):
         if not plan.groups:  # no object, or all off the image
             return OverlayOutput(out, mask, soft_mask, boxes, p)
         sel = p.index[valid][plan.order].to(dev, non_blocking=True)  # in the plan's order
-        src = self._sources(cutouts[sel], cutout_masks[sel], p.jitter[valid][plan.order], dt)
+        picked = cutouts.index_select(0, sel), cutout_masks.index_select(0, sel)
+        src = self._sources(*picked, p.jitter[valid][plan.order], dt)
         ints = plan.ints.to(dev, non_blocking=True)
         chan = torch.arange(3, device=dev).view(1, 3, 1, 1) * (h * w)
-        dplan = _DevicePlan(ints, plan.coeffs.to(dev, dt), chan)
+        host = plan.ints[:, 4:6].tolist()
+        dplan = _DevicePlan(ints, plan.coeffs.to(dev, dt), chan, host)
         rows_on = torch.zeros(len(sel), h, dtype=torch.bool, device=dev)
         cols_on = torch.zeros(len(sel), w, dtype=torch.bool, device=dev)
         canvases = (out, soft_mask, mask, rows_on, cols_on)
