@@ -11,6 +11,13 @@ the training frames with the re-drive separates "cannot learn" from "memorises".
     python tools/diagnose_localisation.py /tmp/loc --epochs 25,100 --augment none,geo
     python tools/diagnose_localisation.py /tmp/loc --epochs 100 --augment geo --storey 0,1,10
 
+``--encoder CKPT --head NAME,...`` trains pose heads on that frozen encoder instead of PoseNet
+(the variants of :data:`HEADS`; ``base`` is the ``small`` preset's head), with the same
+augmentation, storey term and schedule:
+
+    python tools/diagnose_localisation.py runs/cp1/data/crossrun --epochs 100 --augment geo
+        --storey 10 --encoder runs/cp1/encoders/nonblind.ckpt --head base,wide,resnet
+
 ``--storey W`` trains with the storey term of ``PoseRegressionTask`` at weight W (0: none, the
 paper's PoseNet; one storey logit per floor, the height anchored on the predicted storey).
 """
@@ -24,11 +31,14 @@ import time
 
 import lightning.pytorch as pl
 import torch
+from torch import Tensor, nn
 
 from blindkit.downstream import (
     PoseAugmentation,
     PoseFrames,
+    PoseHead,
     PoseNetTask,
+    PoseRegressionTask,
     ResNetBackbone,
     pose_errors,
 )
@@ -43,6 +53,45 @@ AUGMENT = {
 }
 
 
+class ResidualHead(nn.Module):
+    """Residual stages on the latent, then PoseNet's regressor (pooling, one hidden layer)."""
+
+    def __init__(
+        self, in_channels: int, widths: tuple[int, ...], pool: int, hidden: int, storeys: int
+    ) -> None:
+        super().__init__()
+        self.trunk = ResNetBackbone(in_channels, widths, (2,) * len(widths), stem_stride=1)
+        self.head = PoseHead(
+            self.trunk.out_channels,
+            convs=0,
+            pool=pool,
+            hidden=hidden,
+            dropout=0.5,
+            storeys=storeys,
+        )
+        self.storeys = storeys
+
+    def forward(self, e: Tensor) -> tuple[Tensor, ...]:
+        return self.head(self.trunk(e))
+
+
+def _head(name: str, c: int, p, storeys: int) -> nn.Module:
+    if name == "base":
+        return PoseHead(c, channels=p.head_channels, hidden=p.head_hidden, storeys=storeys)
+    if name == "wide":
+        return PoseHead(
+            c, channels=2 * p.head_channels, convs=3, hidden=2 * p.head_hidden, storeys=storeys
+        )
+    if name == "resnet":
+        return ResidualHead(c, (64, 128), 1, p.posenet_hidden, storeys)
+    if name == "resnet4":
+        return ResidualHead(c, (64, 128), 4, p.posenet_hidden, storeys)
+    raise SystemExit(f"unknown head {name!r}; choose from {HEADS}")
+
+
+HEADS = ("base", "wide", "resnet", "resnet4")
+
+
 def main() -> None:
     """Train and score one PoseNet per (augmentation, epochs) setting."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -53,33 +102,51 @@ def main() -> None:
     ap.add_argument("--augment", default="none,geo", help=f"comma-separated, from {list(AUGMENT)}")
     ap.add_argument("--storey", default="0", help="comma-separated storey-term weights (0: off)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--encoder", help="a VQ-VAE checkpoint: train heads on it, not PoseNet")
+    ap.add_argument("--head", default="base", help=f"comma-separated, from {list(HEADS)}")
     args = ap.parse_args()
     torch.set_num_threads(1)
     p = PRESETS["small"]
     train, test = PoseFrames(args.root, args.train), PoseFrames(args.root, args.test)
     half = 0.5 * CarparkLayout().floor_height
     storeys = int(train.poses["floor"].max()) + 1
+    heads = args.head.split(",") if args.encoder else ["posenet"]
     settings = [
-        (aug, int(e), float(w))
+        (aug, int(e), float(w), h)
         for aug in args.augment.split(",")
         for e in args.epochs.split(",")
         for w in args.storey.split(",")
+        for h in heads
     ]
-    for aug, epochs, weight in settings:
+    for aug, epochs, weight, head in settings:
         pl.seed_everything(args.seed, workers=True, verbose=False)
         kw = AUGMENT[aug]
-        task = PoseNetTask(
-            ResNetBackbone(widths=p.posenet_widths),
-            hidden=p.posenet_hidden,
-            lr=p.pose_lr,
-            lr_step=max(1, epochs // 3),
-            augment=None if kw is None else PoseAugmentation(**kw),
-            storeys=storeys if weight > 0 else 0,
-            storey_weight=weight if weight > 0 else 10.0,
-        )
+        augment = None if kw is None else PoseAugmentation(**kw)
+        k = storeys if weight > 0 else 0
+        task: PoseRegressionTask
+        if head == "posenet":
+            task = PoseNetTask(
+                ResNetBackbone(widths=p.posenet_widths),
+                hidden=p.posenet_hidden,
+                lr=p.pose_lr,
+                lr_step=max(1, epochs // 3),
+                augment=augment,
+                storeys=k,
+                storey_weight=weight if weight > 0 else 10.0,
+            )
+        else:
+            task = PoseRegressionTask(
+                args.encoder,
+                _head(head, 2 * p.vq_embed_dim, p, k),
+                lr=p.pose_lr,
+                lr_step=max(1, epochs // 3),
+                augment=augment,
+                storey_weight=weight if weight > 0 else 10.0,
+            )
         t0 = time.perf_counter()
         task = fit_pose(task, train, epochs, p, args.seed)
         row: dict[str, object] = {
+            "model": head,
             "augment": aug,
             "epochs": epochs,
             "storey_weight": weight,

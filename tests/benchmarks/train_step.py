@@ -6,7 +6,12 @@ VQVAE2 (128 channels, 512 codes) at 128 px, batch 16 (16 images for VQVAETask, 1
 tasks and both precisions are measured in the same run, interleaved, so load on a shared
 machine affects them alike.
 
+``--bf16 auto`` (the default) measures bf16-mixed only where the CPU computes in bf16
+(:func:`blindkit.precision.native_bf16`: AMX or AVX512-BF16); elsewhere its keys are ``null``
+(an emulated bf16 step is 14-22x slower than fp32). ``--bf16 on`` measures it anyway.
+
 Usage: python tests/benchmarks/train_step.py [--steps 6] [--size 128] [--batch 16]
+[--bf16 auto|on|off]
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import torch
 
 from blindkit.data import shape_pairs
 from blindkit.models import VQVAE2
+from blindkit.precision import native_bf16
 from blindkit.tasks import BlindTask, VQVAETask
 
 
@@ -51,14 +57,16 @@ def main() -> None:
     p.add_argument("--size", type=int, default=128)
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
     args = p.parse_args()
+    with_bf16 = args.bf16 == "on" or (args.bf16 == "auto" and native_bf16("cpu"))
     if args.threads:
         torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     pairs = _batch(args.batch, args.size)
     images = {"image": pairs["image"]}
     runs = {}
-    for prec in ("fp32", "bf16"):
+    for prec in ("fp32", "bf16") if with_bf16 else ("fp32",):
         bf16 = prec == "bf16"
         runs[("image", prec)] = _step_fn(VQVAETask(VQVAE2()).train(), images, bf16)
         runs[("pair", prec)] = _step_fn(BlindTask(VQVAE2()).train(), pairs, bf16)
@@ -73,15 +81,20 @@ def main() -> None:
             times[key].append(time.perf_counter() - t0)
     med = {k: statistics.median(v) for k, v in times.items()}
     b = args.batch
+
+    def ratio(num: float, key: tuple[str, str], nd: int = 3) -> float | None:
+        return round(num / med[key], nd) if key in med else None
+
     out = {
-        "image_per_s_fp32": round(b / med[("image", "fp32")], 2),
-        "pairs_per_s_fp32": round(b / med[("pair", "fp32")], 2),
-        "image_per_s_bf16": round(b / med[("image", "bf16")], 2),
-        "pairs_per_s_bf16": round(b / med[("pair", "bf16")], 2),
-        "pair_over_image": round(med[("pair", "fp32")] / med[("image", "fp32")], 3),
-        "pair_over_image_bf16": round(med[("pair", "bf16")] / med[("image", "bf16")], 3),
-        "bf16_speedup": round(med[("pair", "fp32")] / med[("pair", "bf16")], 3),
-        "bf16_speedup_image": round(med[("image", "fp32")] / med[("image", "bf16")], 3),
+        "image_per_s_fp32": ratio(b, ("image", "fp32"), 2),
+        "pairs_per_s_fp32": ratio(b, ("pair", "fp32"), 2),
+        "image_per_s_bf16": ratio(b, ("image", "bf16"), 2),
+        "pairs_per_s_bf16": ratio(b, ("pair", "bf16"), 2),
+        "pair_over_image": ratio(med[("pair", "fp32")], ("image", "fp32")),
+        "pair_over_image_bf16": ratio(med.get(("pair", "bf16"), 0.0), ("image", "bf16")),
+        "bf16_speedup": ratio(med[("pair", "fp32")], ("pair", "bf16")),
+        "bf16_speedup_image": ratio(med[("image", "fp32")], ("image", "bf16")),
+        "bf16": "measured" if with_bf16 else "skipped: this CPU emulates bf16",
         "size": args.size,
         "batch": b,
         "steps": args.steps,

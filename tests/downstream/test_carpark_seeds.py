@@ -1,12 +1,16 @@
-"""Seeds of the car-park experiment: mean and sd per cell against hand computations, the 'ahead' rule."""
+"""Seeds of the car-park experiment: mean and sd per cell against hand computations, the 'ahead'
+rule, and pooling finished runs (``--merge``)."""
 
 from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
+from blindkit.cli.experiment_carpark import main as carpark_main
+from blindkit.experiments.carpark_merge import merge_runs
 from blindkit.experiments.carpark_report import ahead_rows, target_check, write_report
 from blindkit.experiments.carpark_stats import aggregate, ahead, mean_sd
 
@@ -91,3 +95,74 @@ def test_one_seed_marks_no_row(tmp_path):
     res = _results(1.0, 2.0, 3.0)
     assert all(v is None for t in ahead_rows(res, None).values() for v in t.values())
     assert not target_check(res)["table2"]["left"]["beyond_spread"]
+
+
+def _run(folder: Path, seed: int, per_seed: list[dict], **preset: object) -> Path:
+    meta = {
+        "preset": {"name": "unit", "size": 64, "seeds": len(per_seed), **preset},
+        "seed": seed,
+        "seeds": [seed + k for k in range(len(per_seed))],
+        "date": "today",
+        "machine": "cpu",
+        "timings_s": {"total": 100.0 * (seed + 1)},
+        "reused": [],
+    }
+    folder.mkdir(parents=True)
+    write_report(folder, per_seed[0], {}, meta, spread=None, per_seed=per_seed)
+    return folder
+
+
+def test_pooled_cells_are_mean_and_sd_over_every_seed_of_every_run(tmp_path: Path) -> None:
+    a = _run(tmp_path / "a", 0, [_results(1.0, 2.0, 3.0)])
+    b = _run(tmp_path / "b", 5, [_results(2.0, 2.5, 3.5), _results(3.0, 3.0, 4.0)])
+    doc = merge_runs(tmp_path / "m", [a, b])
+    # car-blind 1, 2, 3: mean 2, sd 1; non-blind 2, 2.5, 3: mean 2.5, sd 0.5.
+    assert doc["results"]["table2"]["blind"]["left"] == pytest.approx(2.0)
+    assert doc["spread"]["table2"]["blind"]["left"] == pytest.approx(1.0)
+    assert doc["spread"]["table3"]["nonblind"]["centre"] == pytest.approx(0.5)
+    assert doc["sensitivity_ratio"]["left"] == pytest.approx(2.0 / 2.5)
+    # blind 2 +- 1 against non-blind 2.5 +- 0.5: lower, not beyond the spread, 20 % below.
+    cell = doc["target"]["table2"]["right"]
+    assert cell["lowest"] and not cell["beyond_spread"] and cell["reduction"] == 0.2
+    assert doc["seeds"] == [0, 5, 6] and doc["preset"]["seeds"] == 3
+    assert doc["timings_s"]["total"] == 700.0  # 100 + 600
+    assert [r["data_seed"] for r in doc["replicates"]] == [0, 5]
+    saved = json.loads((tmp_path / "m" / "results.json").read_text())
+    assert len(saved["per_seed"]) == 3
+    md = (tmp_path / "m" / "results.md").read_text()
+    assert "Pooled replicates, each on its own rendered data" in md
+    assert "(data seed 5, training seeds 5, 6)" in md and "3 seeds in all" in md
+    assert "| Car-blind VQ-VAE + head | 2.00 ± 1.00" in md
+    assert math.isclose(float(md.split("total ")[1].split(" s")[0]), 700.0)
+
+
+def test_merge_refuses_what_cannot_be_pooled(tmp_path: Path) -> None:
+    a = _run(tmp_path / "a", 0, [_results(1.0, 2.0, 3.0)])
+    b = _run(tmp_path / "b", 1, [_results(1.0, 2.0, 3.0)], size=128)
+    with pytest.raises(ValueError, match=r"b/results.json: its preset differs .* in size"):
+        merge_runs(tmp_path / "m", [a, b])
+    with pytest.raises(ValueError, match=r"nope/results.json does not exist"):
+        merge_runs(tmp_path / "m", [a, tmp_path / "nope"])
+    with pytest.raises(ValueError, match="named twice"):
+        merge_runs(tmp_path / "m", [a, tmp_path / "x" / ".." / "a"])
+    with pytest.raises(ValueError, match="two or more"):
+        merge_runs(tmp_path / "m", [a])
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "results.json").write_text("{not json")
+    with pytest.raises(ValueError, match=r"cannot read .*bad/results.json"):
+        merge_runs(tmp_path / "m", [a, bad])
+    assert not (tmp_path / "m").exists()  # nothing written on a refusal
+
+
+def test_cli_merge_prints_the_report_and_errors_cleanly(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    a = _run(tmp_path / "a", 0, [_results(1.0, 2.0, 3.0)])
+    b = _run(tmp_path / "b", 1, [_results(1.5, 2.0, 3.0)])
+    out = tmp_path / "m"
+    assert carpark_main(["--merge", f"{a},{b}", "--out", str(out)]) == 0
+    assert "Pooled replicates" in capsys.readouterr().out
+    assert carpark_main(["--merge", f"{a},{tmp_path / 'c'}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("blindkit experiment carpark: error:") and "c/results.json" in err

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from blindkit.experiments import carpark
 from blindkit.experiments.carpark import PRESETS, run_experiment
+from blindkit.experiments.carpark_merge import merge_runs
 
 __all__ = ["main"]
 
@@ -30,6 +31,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--reuse", action="store_true", help="keep data and encoders already in --out")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
     ap.add_argument("--seeds", type=int, default=1, help="training seeds (mean +- sd per cell)")
+    ap.add_argument(
+        "--merge",
+        metavar="DIR,DIR,...",
+        help="train nothing: pool the seeds of these finished runs (each on its own data, "
+        "e.g. --seed 0 and --seed 1) into one report in --out",
+    )
     return ap
 
 
@@ -37,6 +44,10 @@ def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit experiment carpark``."""
     args = _parser().parse_args(list(argv))
     try:
+        if args.merge:
+            doc = merge_runs(args.out, [Path(d) for d in args.merge.split(",") if d])
+            print((args.out / "results.md").read_text())
+            return 0
         preset = replace(PRESETS[args.preset], seeds=args.seeds)
         if args.threads is not None:
             preset = replace(preset, threads=args.threads)

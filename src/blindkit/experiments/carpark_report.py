@@ -205,6 +205,23 @@ def _per_model(by_model: dict[str, dict[str, Any]], cell: Callable[[Any], str]) 
     ]
 
 
+def _seeds_line(meta: dict[str, Any], seeds: Sequence[Any]) -> str:
+    """Which seeds the cells pool: one run's training seeds, or replicates on their own data."""
+    stat = "; cells are mean ± sample standard deviation." if len(seeds) > 1 else "."
+    reps = meta.get("replicates")
+    if not reps:
+        return f"Training seeds: {', '.join(map(str, seeds))} (the data is the same for all){stat}"
+    parts = [
+        f"`{r['folder']}` (data seed {r['data_seed']}, training seeds "
+        f"{', '.join(map(str, r['seeds']))})"
+        for r in reps
+    ]
+    return (
+        f"Pooled replicates, each on its own rendered data: {'; '.join(parts)}; "
+        f"{len(seeds)} seeds in all{stat}"
+    )
+
+
 def write_report(
     out: Path,
     results: dict[str, Any],
@@ -255,6 +272,7 @@ def write_report(
         f"# Car-park localisation, preset `{meta['preset']['name']}`",
         "",
         f"{meta['date']}; {meta['machine']}; total {meta['timings_s'].get('total', 0):.0f} s"
+        + (" (the pooled replicates' sum)" if meta.get("replicates") else "")
         + (
             f" (reused from an earlier run: {', '.join(meta['reused'])})."
             if meta.get("reused")
@@ -265,8 +283,7 @@ def write_report(
         "are not comparable with the paper's; the ordering of the rows is what is reproduced.",
         "PoseNet trains from scratch here (no ImageNet weights can be downloaded).",
         "",
-        f"Training seeds: {', '.join(map(str, seeds))} (the data is the same for all)"
-        + ("; cells are mean ± sample standard deviation." if len(seeds) > 1 else "."),
+        _seeds_line(meta, seeds),
         AHEAD_RULE,
         "",
     ]
@@ -298,6 +315,10 @@ def write_report(
         )
         lines.append(f"- {table}: {cells}")
     lines += ["", f"**Overall: target {'met' if met else 'not met'}.**", ""]
-    lines += [f"Plots: {', '.join(files)}", ""]
+    lines += (
+        [f"Plots: {', '.join(files)}", ""]
+        if files
+        else ["Plots: in each replicate's own folder.", ""]
+    )
     (out / "results.md").write_text("\n".join(lines))
     return doc
