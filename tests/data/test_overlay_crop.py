@@ -97,7 +97,7 @@ def _compare(ov: Overlay, image: torch.Tensor, rgb: torch.Tensor, mask: torch.Te
 def blend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Run a test through both blend paths; the accelerators' scatter is forced on the CPU."""
     if request.param == "scatter":
-        monkeypatch.setattr(Overlay, "_blend_views", staticmethod(Overlay._blend_scatter))
+        monkeypatch.setattr(Overlay, "_cpu_views", False)
     return str(request.param)
 
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -148,6 +148,10 @@ class Overlay(nn.Module):
         seed: seed of the module's own CPU generator; ``None`` draws from torch's global RNG
             (which ``seed_everything`` seeds).
     """
+
+    #: Blend through crop views on a CPU (``False``: the accelerators' flat scatter everywhere,
+    #: which the tests use to check both paths on a CPU).
+    _cpu_views: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -332,17 +336,14 @@ class Overlay(nn.Module):
             soft = soft * on
         if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
             premult = premult * (soft / a.clamp_min(1e-6))
-        if out.device.type == "cpu":
-            self._blend_views(canvases[:3], premult, soft, on.to(dt), plan, group)
-        else:
-            self._blend_scatter(canvases[:3], premult, soft, on.to(dt), plan, group)
+        self._blend(canvases[:3], premult, soft, on.to(dt), plan, group)
         # on = a > threshold, so a row (column) holds the object where its largest a does;
         # float max reductions are several times faster than boolean any() on a CPU.
         rows_on[s0:s1, :sh] = a[:, 0].amax(2) > self.binary_threshold
         cols_on[s0:s1, :sw] = a[:, 0].amax(1) > self.binary_threshold
 
     @staticmethod
-    def _blend_views(
+    def _blend(
         canvases: tuple[Tensor, ...],
         premult: Tensor,
         soft: Tensor,
@@ -350,49 +351,37 @@ class Overlay(nn.Module):
         plan: _DevicePlan,
         group: _GroupSpec,
     ) -> None:
-        """Blend one group's crops through views of the canvases (the CPU path).
+        """Blend one group's crops into the canvases ``(out, soft_mask, mask)`` in place.
 
-        A group holds at most one object per image (one slot), so its crop views never
-        overlap and each ``torch._foreach_*`` call updates all of them in one dispatch, with
-        no index tensors: on a CPU the flat gather and scatter of :meth:`_blend_scatter`
-        cost more than the blend itself (``tests/benchmarks/overlay.py``).
+        On a CPU (:attr:`_cpu_views`) through one strided view per crop: a group holds at
+        most one object per image (one slot), so its views never overlap and each
+        ``torch._foreach_*`` call updates all of them in one dispatch, with no index
+        tensors (the flat gather and scatter cost more than the blend itself there,
+        ``tests/benchmarks/overlay.py``). On an accelerator by one flat gather and one
+        scatter, where a handful of kernels beats one kernel per crop view.
         """
         out, soft_c, mask_c = canvases
         s0, s1, sh, sw, first = group
-        keep = 1 - soft  # x' = x (1 - a) + premult; the soft mask composites the same way
-        # One strided view per crop, at the flat offsets the plan holds (the canvases are
-        # contiguous: ``out`` is a clone, the masks are new zeros).
-        w, hw = out.shape[-1], out.shape[-1] * out.shape[-2]
-        size3, stride3, size1, stride1 = (3, sh, sw), (hw, w, 1), (1, sh, sw), (hw, w, 1)
-        dst = [out.as_strided(size3, stride3, o3) for _, o3 in plan.host[s0:s1]]
-        dst_soft = [soft_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
-        dst_mask = [mask_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
-        keep_l, soft_l = keep.unbind(0), soft.unbind(0)
-        torch._foreach_mul_(dst, keep_l)
-        torch._foreach_add_(dst, premult.unbind(0))
-        if first:  # nothing pasted here yet: the canvases hold zeros
-            torch._foreach_copy_(dst_soft, soft_l)
-            torch._foreach_copy_(dst_mask, on.unbind(0))
-        else:
-            torch._foreach_mul_(dst_soft, keep_l)
-            torch._foreach_add_(dst_soft, soft_l)
-            torch._foreach_maximum_(dst_mask, on.unbind(0))
-
-    @staticmethod
-    def _blend_scatter(
-        canvases: tuple[Tensor, ...],
-        premult: Tensor,
-        soft: Tensor,
-        on: Tensor,
-        plan: _DevicePlan,
-        group: _GroupSpec,
-    ) -> None:
-        """Blend one group's crops by one flat gather and one scatter (the accelerator path).
-
-        On a GPU a handful of kernels over index tensors beats one kernel per crop view.
-        """
-        out, soft_c, mask_c = canvases
-        s0, s1, sh, sw, first = group
+        if out.device.type == "cpu" and Overlay._cpu_views:
+            keep = 1 - soft  # x' = x (1 - a) + premult; the soft mask composites the same way
+            # One strided view per crop, at the flat offsets the plan holds (the canvases are
+            # contiguous: ``out`` is a clone, the masks are new zeros).
+            w, hw = out.shape[-1], out.shape[-1] * out.shape[-2]
+            size3, stride3, size1, stride1 = (3, sh, sw), (hw, w, 1), (1, sh, sw), (hw, w, 1)
+            dst = [out.as_strided(size3, stride3, o3) for _, o3 in plan.host[s0:s1]]
+            dst_soft = [soft_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
+            dst_mask = [mask_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
+            keep_l, soft_l = keep.unbind(0), soft.unbind(0)
+            torch._foreach_mul_(dst, keep_l)
+            torch._foreach_add_(dst, premult.unbind(0))
+            if first:  # nothing pasted here yet: the canvases hold zeros
+                torch._foreach_copy_(dst_soft, soft_l)
+                torch._foreach_copy_(dst_mask, on.unbind(0))
+            else:
+                torch._foreach_mul_(dst_soft, keep_l)
+                torch._foreach_add_(dst_soft, soft_l)
+                torch._foreach_maximum_(dst_mask, on.unbind(0))
+            return
         dev, n, w = out.device, s1 - s0, out.shape[-1]
         # Flat indices of the crop pixels in the (B, 1, H, W) and (B, 3, H, W) canvases.
         pix = torch.arange(sh, device=dev).view(sh, 1) * w + torch.arange(sw, device=dev)
