@@ -31,7 +31,7 @@ import time
 
 import lightning.pytorch as pl
 import torch
-from torch import Tensor, nn
+from torch import nn
 
 from blindkit.downstream import (
     PoseAugmentation,
@@ -39,6 +39,7 @@ from blindkit.downstream import (
     PoseHead,
     PoseNetTask,
     PoseRegressionTask,
+    ResidualPoseHead,
     ResNetBackbone,
     pose_errors,
 )
@@ -53,28 +54,6 @@ AUGMENT = {
 }
 
 
-class ResidualHead(nn.Module):
-    """Residual stages on the latent, then PoseNet's regressor (pooling, one hidden layer)."""
-
-    def __init__(
-        self, in_channels: int, widths: tuple[int, ...], pool: int, hidden: int, storeys: int
-    ) -> None:
-        super().__init__()
-        self.trunk = ResNetBackbone(in_channels, widths, (2,) * len(widths), stem_stride=1)
-        self.head = PoseHead(
-            self.trunk.out_channels,
-            convs=0,
-            pool=pool,
-            hidden=hidden,
-            dropout=0.5,
-            storeys=storeys,
-        )
-        self.storeys = storeys
-
-    def forward(self, e: Tensor) -> tuple[Tensor, ...]:
-        return self.head(self.trunk(e))
-
-
 def _head(name: str, c: int, p, storeys: int) -> nn.Module:
     if name == "base":
         return PoseHead(c, channels=p.head_channels, hidden=p.head_hidden, storeys=storeys)
@@ -83,9 +62,9 @@ def _head(name: str, c: int, p, storeys: int) -> nn.Module:
             c, channels=2 * p.head_channels, convs=3, hidden=2 * p.head_hidden, storeys=storeys
         )
     if name == "resnet":
-        return ResidualHead(c, (64, 128), 1, p.posenet_hidden, storeys)
+        return ResidualPoseHead(c, (64, 128), pool=1, hidden=p.posenet_hidden, storeys=storeys)
     if name == "resnet4":
-        return ResidualHead(c, (64, 128), 4, p.posenet_hidden, storeys)
+        return ResidualPoseHead(c, (64, 128), pool=4, hidden=p.posenet_hidden, storeys=storeys)
     raise SystemExit(f"unknown head {name!r}; choose from {HEADS}")
 
 

@@ -47,6 +47,12 @@ def test_smoke_chain_two_seeds_writes_every_table(tmp_path):
     assert (tmp_path / "data" / "crossrun" / "D1T3" / "centre" / "poses.csv").is_file()
     assert again["results"]["table2"] == doc["per_seed"][0]["table2"]  # seed 1 reproduced
     assert again["spread"] is None
+    # The residual heads reach every head of the chain; PoseNet is untouched by the choice.
+    res = run_experiment(tmp_path, replace(PRESETS["smoke"], head="residual"), seed=1, reuse=True)
+    for table in ("table1", "table2"):
+        assert res["results"][table]["posenet"] == again["results"][table]["posenet"]
+        assert res["results"][table]["blind"] != again["results"][table]["blind"]
+    assert res["preset"]["head"] == "residual"
 
 
 def test_presets_are_keyword_named_and_small_keeps_its_sizes():
@@ -59,6 +65,9 @@ def test_presets_are_keyword_named_and_small_keeps_its_sizes():
     )
     assert small.seeds == 1 and small.floors == 6
     assert small.pose_augment and small.storey_weight == 10.0  # what localises (issue 10)
+    assert small.head == "residual" and PRESETS["paper"].head == "conv"
     with pytest.raises(ValueError, match="seeds"):
         replace(small, seeds=0)
+    with pytest.raises(ValueError, match="preset small: head must be one of conv, residual"):
+        replace(small, head="mlp")
     assert isinstance(small, Preset)

@@ -16,6 +16,7 @@ from blindkit.downstream import (
     PoseHead,
     PoseNetTask,
     PoseRegressionTask,
+    ResidualPoseHead,
     ResNetBackbone,
     pose_errors,
 )
@@ -66,13 +67,17 @@ def vq_checkpoint(tmp_path, tiny_data, tiny_net_kwargs):
     return path
 
 
-def test_head_on_frozen_encoder_learns(tiny_data):
+@pytest.mark.parametrize("kind", ["conv", "residual"])
+def test_head_on_frozen_encoder_learns(tiny_data, kind):
     pl.seed_everything(0, verbose=False)
     dm = PoseDataModule(str(tiny_data), train=["D1T1/centre"], batch_size=16)
     encoder = nn.Sequential(nn.Conv2d(3, 32, 4, 4), nn.BatchNorm2d(32), nn.ReLU())
-    task = PoseRegressionTask(
-        encoder, PoseHead(32, channels=32, hidden=64, dropout=0.0), lr=2e-3, cache_latents=True
+    head: nn.Module = (
+        PoseHead(32, channels=32, hidden=64, dropout=0.0)
+        if kind == "conv"
+        else ResidualPoseHead(32, widths=(16, 32), blocks=1, hidden=64, dropout=0.0)
     )
+    task = PoseRegressionTask(encoder, head, lr=2e-3, cache_latents=True)
     before_params = {k: v.clone() for k, v in task.encoder.state_dict().items()}
     dm.setup()
     task.set_translation_stats(*dm.pose_statistics())
@@ -160,3 +165,13 @@ def test_registered_and_extensible(tiny_data):
         assert get("downstream_task", "test-floor-classifier") is FloorTask
     finally:
         REGISTRY.unregister("downstream_task", "test-floor-classifier")
+
+
+def test_residual_head_outputs_storeys_and_refuses_no_blocks():
+    head = ResidualPoseHead(8, widths=(8, 16), blocks=1, hidden=16, storeys=4)
+    t, logq, logits = head(torch.rand(3, 8, 8, 8))
+    assert t.shape == logq.shape == (3, 3) and logits.shape == (3, 4) and head.storeys == 4
+    (t.sum() + logits.sum()).backward()
+    assert all(p.grad is not None for p in head.trunk.parameters())  # the stages train
+    with pytest.raises(ValueError, match="blocks must be >= 1"):
+        ResidualPoseHead(8, blocks=0)

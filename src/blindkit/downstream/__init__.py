@@ -15,7 +15,7 @@ from blindkit.downstream.data import (
     read_poses,
     storey_heights,
 )
-from blindkit.downstream.heads import PoseHead, ResNetBackbone
+from blindkit.downstream.heads import PoseHead, ResidualPoseHead, ResNetBackbone
 from blindkit.downstream.losses import HomoscedasticPoseLoss
 from blindkit.downstream.metrics import PoseErrorMetric, PoseErrors, median, pose_errors
 from blindkit.downstream.plot import plot_trajectories
@@ -36,6 +36,7 @@ __all__ = [
     "PoseNetTask",
     "PoseRegressionTask",
     "ResNetBackbone",
+    "ResidualPoseHead",
     "encode_dataset",
     "load_encoder",
     "median",

@@ -1,4 +1,4 @@
-"""Pure ``nn.Module`` pose networks: a head on a latent map, and a ResNet-style backbone."""
+"""Pure ``nn.Module`` pose networks: heads on a latent map, and a ResNet-style backbone."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from torch import Tensor, nn
 
-__all__ = ["PoseHead", "ResNetBackbone"]
+__all__ = ["PoseHead", "ResNetBackbone", "ResidualPoseHead"]
 
 
 class PoseHead(nn.Module):
@@ -138,3 +138,58 @@ class ResNetBackbone(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         return self.stages(self.stem(x))
+
+
+class ResidualPoseHead(nn.Module):
+    """A pose head with residual stages: a small ResNet on the latent map, then a regressor.
+
+    The stages are :class:`ResNetBackbone`'s (a 3x3 stem at stride 1, then ``blocks`` basic
+    blocks per stage, every stage after the first halving the map); the regressor is a
+    :class:`PoseHead` without convolutions (pooling, one hidden layer), as PoseNet's. On the
+    car park's frozen VQ-VAE-2 latents, the two plain convolutions of :class:`PoseHead`
+    underfit: 2.9 m median on their own training frames, against 1.7 m for this head with
+    the same data, augmentation and epochs (``docs/localisation.md``).
+
+    Args:
+        in_channels: channels of the input map (the latent e).
+        widths: channels of the stages.
+        blocks: basic blocks per stage.
+        pool: side of the adaptive average pooling grid before the regressor (1: global).
+        hidden: width of the regressor's hidden layer.
+        dropout: dropout probability before the output layer.
+        storeys: storey logits to output beside the pose (0: none).
+
+    Example:
+        >>> import torch
+        >>> head = ResidualPoseHead(16, widths=(8, 16), hidden=16, storeys=3)
+        >>> [o.shape[1] for o in head(torch.rand(2, 16, 8, 8))]
+        [3, 3, 3]
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        widths: Sequence[int] = (64, 128),
+        blocks: int = 2,
+        pool: int = 1,
+        hidden: int = 256,
+        dropout: float = 0.5,
+        storeys: int = 0,
+    ) -> None:
+        super().__init__()
+        if blocks < 1:
+            raise ValueError(f"blocks must be >= 1, got {blocks}")
+        self.trunk = ResNetBackbone(in_channels, widths, [blocks] * len(widths), stem_stride=1)
+        self.regressor = PoseHead(
+            self.trunk.out_channels,
+            convs=0,
+            pool=pool,
+            hidden=hidden,
+            dropout=dropout,
+            storeys=storeys,
+        )
+        self.storeys = storeys
+
+    def forward(self, e: Tensor) -> tuple[Tensor, ...]:
+        """``(t, logq)``, or ``(t, logq, storey_logits)`` with ``storeys > 0``."""
+        return self.regressor(self.trunk(e))

@@ -14,6 +14,10 @@ from blindkit.experiments.presets import load_presets
 __all__ = ["PRESETS", "Preset"]
 
 
+#: The pose heads a preset can put on the frozen encoders (:attr:`Preset.head`).
+HEADS = ("conv", "residual")
+
+
 @dataclass(frozen=True)
 class Preset:
     """Sizes of one protocol (see :data:`PRESETS`).
@@ -31,7 +35,8 @@ class Preset:
         vq_codes: codebook size.
         vq_steps: encoder training steps.
         vq_batch: encoder batch size.
-        head_channels: pose-head convolution channels.
+        head_channels: pose-head convolution channels (``residual``: of its first stage; the
+            second has twice as many).
         head_hidden: pose-head fully connected width.
         head_epochs_floor: head epochs, Table I.
         head_epochs_run: head epochs, Tables II/III.
@@ -53,6 +58,9 @@ class Preset:
             warped frames on the fly) with :class:`~blindkit.downstream.PoseAugmentation`.
         storey_weight: weight of the storey term of the Tables II/III pose models (0: none,
             the paper's models; see :class:`~blindkit.downstream.PoseRegressionTask`).
+        head: the heads on the frozen encoders: ``conv`` (:class:`~blindkit.downstream.PoseHead`,
+            two convolutions) or ``residual`` (:class:`~blindkit.downstream.ResidualPoseHead`,
+            two residual stages and global pooling).
     """
 
     name: str
@@ -84,8 +92,13 @@ class Preset:
     seeds: int = 1
     pose_augment: bool = False
     storey_weight: float = 0.0
+    head: str = "conv"
 
     def __post_init__(self) -> None:
+        if self.head not in HEADS:
+            raise ValueError(
+                f"preset {self.name}: head must be one of {', '.join(HEADS)}, got {self.head!r}"
+            )
         if self.seeds < 1:
             raise ValueError(f"preset {self.name}: seeds must be >= 1, got {self.seeds}")
 

@@ -12,7 +12,7 @@ from typing import Any
 
 import lightning.pytorch as pl
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
 from blindkit.data.overlay_set import OverlaySet
@@ -23,6 +23,7 @@ from blindkit.downstream import (
     PoseHead,
     PoseNetTask,
     PoseRegressionTask,
+    ResidualPoseHead,
     ResNetBackbone,
     storey_heights,
 )
@@ -225,9 +226,14 @@ def fit_head(
     the preset's augmentation warps before the frozen encoder sees them.
     """
     pl.seed_everything(seed, workers=True, verbose=False)
-    head = PoseHead(
-        2 * p.vq_embed_dim, channels=p.head_channels, hidden=p.head_hidden, storeys=storeys
-    )
+    head: nn.Module
+    if p.head == "residual":
+        widths = (p.head_channels, 2 * p.head_channels)
+        head = ResidualPoseHead(2 * p.vq_embed_dim, widths, hidden=p.head_hidden, storeys=storeys)
+    else:
+        head = PoseHead(
+            2 * p.vq_embed_dim, channels=p.head_channels, hidden=p.head_hidden, storeys=storeys
+        )
     images = isinstance(train, PoseFrames)
     task = PoseRegressionTask(
         str(ckpt),

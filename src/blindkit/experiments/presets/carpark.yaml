@@ -31,6 +31,7 @@ small:
   threads: 1
   pose_augment: true   # pose-preserving warps for every pose model (docs/localisation.md)
   storey_weight: 10.0  # the storey term of the Tables II/III models (0: the paper's heads)
+  head: residual       # residual stages + global pooling on the frozen latents (docs/localisation.md)
 
 # The full protocol for a GPU: 128 px, 2500-4000 frames per camera and run, the paper's
 # 100 (Table I) and 500 (Tables II/III) epochs at lr 1e-4.
