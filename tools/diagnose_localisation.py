@@ -1,7 +1,7 @@
 """Why does a pose model not localise on the car park (issue 10, item 1)?
 
 Trains PoseNet (from scratch, the ``small`` preset's network and learning rate) on one run's
-frames and scores it on the training frames and on another run, printing one JSON line per
+frames and scores it on the training frames and on other runs, printing one JSON line per
 setting: 6-DoF and 2-D median errors (m), median rotation error (degrees), the share of frames
 on the right storey (height within half a storey) and the mean height error (m). Comparing
 the training frames with the re-drive separates "cannot learn" from "memorises".
@@ -44,7 +44,7 @@ from blindkit.downstream import (
     pose_errors,
 )
 from blindkit.experiments.carpark_presets import PRESETS
-from blindkit.experiments.carpark_stages import fit_pose, predict
+from blindkit.experiments.carpark_stages import car_sensitivity, fit_pose, predict
 from blindkit.sim.carpark.layout import CarparkLayout
 
 AUGMENT = {
@@ -76,7 +76,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("root", help="a `blindkit data carpark` folder")
     ap.add_argument("--train", default="D1T2/centre")
-    ap.add_argument("--test", default="D1T1/centre")
+    ap.add_argument(
+        "--test",
+        default="D1T1/centre",
+        help="comma-separated runs to score on; with two renders of the same views (e.g. "
+        "D1T1/centre,D1T3/centre) the car sensitivity between the first two is printed too",
+    )
     ap.add_argument("--epochs", default="25,100", help="comma-separated")
     ap.add_argument("--augment", default="none,geo", help=f"comma-separated, from {list(AUGMENT)}")
     ap.add_argument("--storey", default="0", help="comma-separated storey-term weights (0: off)")
@@ -86,7 +91,8 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     p = PRESETS["small"]
-    train, test = PoseFrames(args.root, args.train), PoseFrames(args.root, args.test)
+    train = PoseFrames(args.root, args.train)
+    tests = {t: PoseFrames(args.root, t) for t in args.test.split(",")}
     half = 0.5 * CarparkLayout().floor_height
     storeys = int(train.poses["floor"].max()) + 1
     heads = args.head.split(",") if args.encoder else ["posenet"]
@@ -132,7 +138,7 @@ def main() -> None:
             "fit_s": round(time.perf_counter() - t0),
             "load": round(os.getloadavg()[0], 1),
         }
-        for name, ds in (("train", train), ("test", test)):
+        for name, ds in (("train", train), *tests.items()):
             pt, pq, tt, tq, _ = predict(task, ds)
             s = pose_errors(pt, pq, tt, tq).summary()
             dz = (pt[:, 2] - tt[:, 2]).abs()
@@ -143,6 +149,13 @@ def main() -> None:
                 "storey": round(float((dz < half).float().mean()), 3),
                 "z_mae": round(float(dz.mean()), 2),
             }
+        views = list(tests.values())[:2]
+        if len(views) == 2 and len(views[0]) == len(views[1]):
+            try:
+                change = car_sensitivity(task, *views)
+                row["car_sensitivity"] = {k: round(v, 2) for k, v in change.items()}
+            except ValueError:  # not the same views: no sensitivity to report
+                pass
         print(json.dumps(row), flush=True)
 
 

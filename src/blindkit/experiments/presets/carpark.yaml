@@ -3,7 +3,8 @@
 # fields and types when blindkit loads this file.
 
 # A 2-core CPU, one seed: 64 px, a frame every metre, short trainings. About 57 minutes from
-# nothing on an AVX2-only EPYC in fp32 (2026-12-18; the target is 30, see docs/localisation.md).
+# nothing on an AVX2-only EPYC in fp32 with conv heads (2026-12-18); the residual heads add an
+# estimated 35 (not yet run from nothing; the target is 30, see docs/localisation.md).
 small:
   size: 64
   floor_spacing: 0.5
