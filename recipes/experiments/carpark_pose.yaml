@@ -16,11 +16,6 @@ model:
   init_args:
     encoder: runs/carpark/encoders/blind.ckpt
     image_size: 64
-    # Residual stages and global pooling: the plain PoseHead underfits frozen VQ latents
-    # (docs/localisation.md). in_channels: the latent's (2 x embed_dim 32 of the car park's).
-    head:
-      class_path: blindkit.downstream.ResidualPoseHead
-      init_args: {in_channels: 64, widths: [64, 128], hidden: 256}
     lr: 0.0003
     lr_step: 15
     cache_latents: true
