@@ -146,6 +146,19 @@ def test_uint8_bank_one_object_each_and_objects_off_the_image() -> None:
     )
 
 
+def test_view_and_scatter_blends_are_bitwise_equal(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Seeded trainings read these outputs: a 1-ulp difference between the paths moves them.
+    ov = Overlay(k_min=1, k_max=4, scale=(0.3, 0.9), rotation=40.0, translate=1.0, feather=1.0)
+    rgb, mask = _ellipse_bank(soft=True)
+    image = torch.rand(10, 3, 40, 56, generator=torch.Generator().manual_seed(9))
+    views = ov(image, rgb, mask, generator=torch.Generator().manual_seed(10))
+    monkeypatch.setattr(Overlay, "_cpu_views", False)
+    scatter = ov(image, rgb, mask, generator=torch.Generator().manual_seed(10))
+    assert (views.params.index[:, 1:] >= 0).any()  # later slots blend over earlier ones
+    for name in ("overlay", "soft_mask", "mask", "boxes"):
+        assert torch.equal(getattr(views, name), getattr(scatter, name)), name
+
+
 def test_strided_and_channels_last_images_composite_like_contiguous_ones() -> None:
     # The CPU path writes through strided views of a contiguous copy: the input's own layout
     # (channels-last, a slice of a larger batch) must not leak into where it writes.

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -42,6 +42,7 @@ from kornia.enhance import adjust_hue, adjust_saturation
 from kornia.filters import gaussian_blur2d
 from torch import Tensor, nn
 
+from blindkit.data.overlay_blend import DevicePlan, GroupSpec, blend_crops, first_last
 from blindkit.data.overlay_plan import affine_matrices, mask_boxes, plan_crops
 
 __all__ = ["Overlay", "OverlayOutput", "OverlayParams", "affine_matrices", "mask_boxes"]
@@ -106,25 +107,6 @@ class OverlayOutput:
     soft_mask: Tensor
     boxes: Tensor
     params: OverlayParams
-
-
-_GroupSpec = tuple[int, int, int, int, bool]
-
-
-class _DevicePlan(NamedTuple):
-    ints: Tensor  # CropPlan.ints on the device
-    coeffs: Tensor  # CropPlan.coeffs on the device, in the image dtype
-    chan: Tensor  # (1, 3, 1, 1) channel offsets of a flattened (B, 3, H, W) canvas
-    host: list[list[int]]  # CropPlan.ints[:, 4:6] as host ints: the crops' flat offsets
-
-
-def _first_last(rows: Tensor, cols: Tensor) -> Tensor:
-    """``(n, 4)`` boxes ``x0, y0, x1, y1`` of boolean row / column profiles; ``-1`` if empty."""
-    x0, y0 = cols.byte().argmax(1), rows.byte().argmax(1)
-    x1 = cols.shape[1] - cols.flip(1).byte().argmax(1)
-    y1 = rows.shape[1] - rows.flip(1).byte().argmax(1)
-    boxes = torch.stack([x0, y0, x1, y1], 1).float()
-    return torch.where(cols.any(1, keepdim=True), boxes, torch.full_like(boxes, -1.0))
 
 
 class Overlay(nn.Module):
@@ -307,7 +289,7 @@ class Overlay(nn.Module):
         return src
 
     def _paste(
-        self, canvases: tuple[Tensor, ...], src: Tensor, plan: _DevicePlan, group: _GroupSpec
+        self, canvases: tuple[Tensor, ...], src: Tensor, plan: DevicePlan, group: GroupSpec
     ) -> None:
         """Warp one group of objects into crops and blend them into the canvases in place.
 
@@ -336,69 +318,12 @@ class Overlay(nn.Module):
             soft = soft * on
         if soft is not a:  # composite o * soft with o = premult / a (un-premultiplied colour)
             premult = premult * (soft / a.clamp_min(1e-6))
-        self._blend(canvases[:3], premult, soft, on.to(dt), plan, group)
+        views = out.device.type == "cpu" and Overlay._cpu_views
+        blend_crops(canvases[:3], premult, soft, on.to(dt), plan, group, views)
         # on = a > threshold, so a row (column) holds the object where its largest a does;
         # float max reductions are several times faster than boolean any() on a CPU.
         rows_on[s0:s1, :sh] = a[:, 0].amax(2) > self.binary_threshold
         cols_on[s0:s1, :sw] = a[:, 0].amax(1) > self.binary_threshold
-
-    @staticmethod
-    def _blend(
-        canvases: tuple[Tensor, ...],
-        premult: Tensor,
-        soft: Tensor,
-        on: Tensor,
-        plan: _DevicePlan,
-        group: _GroupSpec,
-    ) -> None:
-        """Blend one group's crops into the canvases ``(out, soft_mask, mask)`` in place.
-
-        On a CPU (:attr:`_cpu_views`) through one strided view per crop: a group holds at
-        most one object per image (one slot), so its views never overlap and each
-        ``torch._foreach_*`` call updates all of them in one dispatch, with no index
-        tensors (the flat gather and scatter cost more than the blend itself there,
-        ``tests/benchmarks/overlay.py``). On an accelerator by one flat gather and one
-        scatter, where a handful of kernels beats one kernel per crop view.
-        """
-        out, soft_c, mask_c = canvases
-        s0, s1, sh, sw, first = group
-        if out.device.type == "cpu" and Overlay._cpu_views:
-            keep = 1 - soft  # x' = x (1 - a) + premult; the soft mask composites the same way
-            # One strided view per crop, at the flat offsets the plan holds (the canvases are
-            # contiguous: ``out`` is a clone, the masks are new zeros).
-            w, hw = out.shape[-1], out.shape[-1] * out.shape[-2]
-            size3, stride3, size1, stride1 = (3, sh, sw), (hw, w, 1), (1, sh, sw), (hw, w, 1)
-            dst = [out.as_strided(size3, stride3, o3) for _, o3 in plan.host[s0:s1]]
-            dst_soft = [soft_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
-            dst_mask = [mask_c.as_strided(size1, stride1, o1) for o1, _ in plan.host[s0:s1]]
-            keep_l, soft_l = keep.unbind(0), soft.unbind(0)
-            torch._foreach_mul_(dst, keep_l)
-            torch._foreach_add_(dst, premult.unbind(0))
-            if first:  # nothing pasted here yet: the canvases hold zeros
-                torch._foreach_copy_(dst_soft, soft_l)
-                torch._foreach_copy_(dst_mask, on.unbind(0))
-            else:
-                torch._foreach_mul_(dst_soft, keep_l)
-                torch._foreach_add_(dst_soft, soft_l)
-                torch._foreach_maximum_(dst_mask, on.unbind(0))
-            return
-        dev, n, w = out.device, s1 - s0, out.shape[-1]
-        # Flat indices of the crop pixels in the (B, 1, H, W) and (B, 3, H, W) canvases.
-        pix = torch.arange(sh, device=dev).view(sh, 1) * w + torch.arange(sw, device=dev)
-        idx1 = (plan.ints[s0:s1, 4].view(n, 1, 1) + pix).view(-1)
-        idx3 = (plan.ints[s0:s1, 5].view(n, 1, 1, 1) + (plan.chan + pix)).view(-1)
-        flat = out.view(-1)
-        bg = flat.index_select(0, idx3).view(n, 3, sh, sw)
-        flat.index_copy_(0, idx3, torch.addcmul(premult, bg, 1 - soft).view(-1))
-        soft_flat, mask_flat = soft_c.view(-1), mask_c.view(-1)
-        if first:  # nothing pasted here yet: the canvases hold zeros
-            soft_flat.index_copy_(0, idx1, soft.reshape(-1))
-            mask_flat.index_copy_(0, idx1, on.view(-1))
-        else:
-            prev = soft_flat.index_select(0, idx1).view_as(soft)
-            soft_flat.index_copy_(0, idx1, (1 - (1 - prev) * (1 - soft)).view(-1))
-            prev = mask_flat.index_select(0, idx1).view_as(on)
-            mask_flat.index_copy_(0, idx1, torch.maximum(prev, on).view(-1))
 
     def forward(
         self,
@@ -456,13 +381,13 @@ class Overlay(nn.Module):
         ints = plan.ints.to(dev, non_blocking=True)
         chan = torch.arange(3, device=dev).view(1, 3, 1, 1) * (h * w)
         host = plan.ints[:, 4:6].tolist()
-        dplan = _DevicePlan(ints, plan.coeffs.to(dev, dt), chan, host)
+        dplan = DevicePlan(ints, plan.coeffs.to(dev, dt), chan, host)
         rows_on = torch.zeros(len(sel), h, dtype=torch.bool, device=dev)
         cols_on = torch.zeros(len(sel), w, dtype=torch.bool, device=dev)
         canvases = (out, soft_mask, mask, rows_on, cols_on)
         for group in plan.groups:
             self._paste(canvases, src, dplan, group)
-        crop = _first_last(rows_on, cols_on)  # (m, 4) in crop pixels, -1 if empty
+        crop = first_last(rows_on, cols_on)  # (m, 4) in crop pixels, -1 if empty
         shift = ints[:, 2:4].repeat(1, 2).to(dt)
         boxes[ints[:, 0], ints[:, 1]] = torch.where(crop >= 0, crop + shift, crop)
         return OverlayOutput(out, mask, soft_mask, boxes, p)
