@@ -13,7 +13,13 @@ import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torch import Tensor
 
-from blindkit.checkpoint import NET_CONFIG_KEY, TRAIN_SIZE_KEY
+from blindkit.checkpoint import (
+    NET_CONFIG_KEY,
+    TRAIN_SIZE_KEY,
+    CheckpointError,
+    load_checkpoint,
+    weight_mismatch,
+)
 from blindkit.errors import BlindkitError
 from blindkit.images import make_grid, write_png
 from blindkit.losses import LossTerms
@@ -58,6 +64,12 @@ class VQTaskBase(OptimizerFactories):
             own ``gradient_clip_val``; ``None`` disables. Clipping at 1.0 kept the Siamese
             objective stable where unclipped runs diverged (see the README).
         grid_size: images per row of the validation grid (0 disables it).
+        weights: a blindkit checkpoint (of a ``VQVAETask`` or ``BlindTask`` with a network of
+            the same sizes) whose network weights, codebooks included, start a new fit: the
+            warm start of a blind model from a converged non-blind one. Read once, at the
+            start of a fresh ``fit`` (not when it resumes from ``ckpt_path``, whose weights
+            win, and never by ``load_from_checkpoint``), with ``weights_only=True``. Only the
+            network is taken: optimiser, step and schedule start afresh.
     """
 
     def __init__(
@@ -68,9 +80,12 @@ class VQTaskBase(OptimizerFactories):
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
         grid_size: int = 8,
+        weights: str | None = None,
     ) -> None:
         super().__init__()
         self.net = net if net is not None else VQVAE2()
+        self.weights = weights
+        self._weights_loaded = False
         self.gamma_q = gamma_q
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -98,6 +113,46 @@ class VQTaskBase(OptimizerFactories):
             gradient_clip_val, gradient_clip_algorithm = self.gradient_clip_norm, "norm"
         self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
 
+    # ----------------------------------------------------------------- warm start
+    def on_fit_start(self) -> None:
+        # After a resume's restore (on_load_checkpoint marks the weights as given), before the
+        # first step; load_state_dict copies in place, so the optimiser keeps its parameters.
+        if self.weights and not self._weights_loaded:
+            self.load_weights(self.weights)
+
+    def load_weights(self, path: str | Path) -> None:
+        """Copy the network of the checkpoint ``path`` into :attr:`net` (the ``weights`` warm start).
+
+        Raises:
+            CheckpointError: one line naming the file: missing or unsafe, no network in it, or
+                weights of other shapes or names than this network's, or NaN/infinite ones.
+        """
+        try:
+            ckpt = load_checkpoint(path)
+        except CheckpointError as exc:
+            raise CheckpointError(f"weights: {exc}") from None
+        prefix = "net."
+        state = {k[len(prefix) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
+        if not state or not all(isinstance(v, Tensor) for v in state.values()):
+            raise CheckpointError(
+                f"weights {path}: no network weights under {prefix!r} (not a blindkit VQ task "
+                "checkpoint)"
+            )
+        own = {k: tuple(v.shape) for k, v in self.net.state_dict().items()}
+        parts = weight_mismatch(
+            own, {k: tuple(v.shape) for k, v in state.items()}, labels=("file", "this network")
+        )
+        if parts:
+            raise CheckpointError(
+                f"weights {path}: the network does not match this task's ({'; '.join(parts)}); "
+                "give the same net sizes as the run that wrote it"
+            )
+        bad = [k for k, v in state.items() if v.is_floating_point() and not v.isfinite().all()]
+        if bad:
+            raise CheckpointError(f"weights {path}: weight {bad[0]!r} holds NaN or infinite values")
+        self.net.load_state_dict(state)
+        self._weights_loaded = True
+
     # ----------------------------------------------------------------- resume
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         image = batch.get("image") if isinstance(batch, dict) else None
@@ -117,6 +172,7 @@ class VQTaskBase(OptimizerFactories):
         checkpoint["blindkit_rng"] = rng
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        self._weights_loaded = True  # a checkpoint's own weights win over ``weights``
         size = checkpoint.get(TRAIN_SIZE_KEY)
         if isinstance(size, (list, tuple)) and len(size) == 2:
             self.train_size = (int(size[0]), int(size[1]))

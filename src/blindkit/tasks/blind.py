@@ -108,6 +108,8 @@ class BlindTask(VQTaskBase):
         scheduler: optional LR scheduler factory.
         gradient_clip_norm: gradient-norm clipping (1.0) unless the Trainer sets its own.
         grid_size: images per row of the validation grid.
+        weights: a checkpoint whose network starts a fresh fit (the warm start;
+            :class:`~blindkit.tasks.base.VQTaskBase`).
     """
 
     def __init__(
@@ -130,8 +132,9 @@ class BlindTask(VQTaskBase):
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
         grid_size: int = 8,
+        weights: str | None = None,
     ) -> None:
-        super().__init__(net, gamma_q, optimizer, scheduler, gradient_clip_norm, grid_size)
+        super().__init__(net, gamma_q, optimizer, scheduler, gradient_clip_norm, grid_size, weights)
         if latent_loss not in ("l1", "code"):
             raise ValueError(f"latent_loss must be 'l1' or 'code', got {latent_loss!r}")
         if not (0.0 <= omega_warmup < 1.0 and 0.0 <= omega_ramp <= 1.0 - omega_warmup):

@@ -36,6 +36,8 @@ class VQVAETask(VQTaskBase):
         scheduler: optional LR scheduler factory.
         gradient_clip_norm: gradient-norm clipping unless the Trainer sets its own.
         grid_size: images per row of the validation grid.
+        weights: a checkpoint whose network starts a fresh fit (the warm start;
+            :class:`~blindkit.tasks.base.VQTaskBase`).
     """
 
     def __init__(
@@ -47,8 +49,9 @@ class VQVAETask(VQTaskBase):
         scheduler: LRSchedulerCallable | None = None,
         gradient_clip_norm: float | None = 1.0,
         grid_size: int = 8,
+        weights: str | None = None,
     ) -> None:
-        super().__init__(net, gamma_q, optimizer, scheduler, gradient_clip_norm, grid_size)
+        super().__init__(net, gamma_q, optimizer, scheduler, gradient_clip_norm, grid_size, weights)
         self.image_keys = tuple(image_keys)
 
     def _images(self, batch: dict[str, Tensor]) -> Tensor:
