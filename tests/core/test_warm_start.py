@@ -10,35 +10,24 @@ from blindkit.models import VQVAE2
 from blindkit.tasks import BlindTask, VQVAETask
 
 
-def _trainer(tmp, max_steps, **kw):
-    return pl.Trainer(
-        max_steps=max_steps,
-        accelerator="cpu",
-        logger=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        limit_val_batches=0,
-        default_root_dir=tmp,
-        **kw,
-    )
-
-
 def _dm():
     return SyntheticShapesDataModule(size=32, train_length=16, val_length=8, batch_size=8)
 
 
 @pytest.fixture
-def nonblind_ckpt(tmp_path, tiny_net_kwargs):
+def nonblind_ckpt(tmp_path, tiny_net_kwargs, quiet_trainer):
     pl.seed_everything(0)
     task = VQVAETask(VQVAE2(**tiny_net_kwargs), grid_size=0)
-    trainer = _trainer(tmp_path / "n", 4, enable_checkpointing=False)
+    trainer = quiet_trainer(max_steps=4, limit_val_batches=0, default_root_dir=tmp_path / "n")
     trainer.fit(task, _dm())
     path = tmp_path / "nonblind.ckpt"
     trainer.save_checkpoint(path)
     return path, {k: v.clone() for k, v in task.net.state_dict().items()}
 
 
-def test_fit_starts_from_the_checkpoint_network(tmp_path, tiny_net_kwargs, nonblind_ckpt):
+def test_fit_starts_from_the_checkpoint_network(
+    tmp_path, tiny_net_kwargs, nonblind_ckpt, quiet_trainer
+):
     path, saved = nonblind_ckpt
     pl.seed_everything(1)
     task = BlindTask(VQVAE2(**tiny_net_kwargs), grid_size=0, weights=str(path))
@@ -51,17 +40,17 @@ def test_fit_starts_from_the_checkpoint_network(tmp_path, tiny_net_kwargs, nonbl
         def on_train_start(self, trainer, module):
             seen.update({k: v.clone() for k, v in module.net.state_dict().items()})
 
-    _trainer(tmp_path / "b", 1, enable_checkpointing=False, callbacks=[_First()]).fit(task, _dm())
+    quiet_trainer(max_steps=1, limit_val_batches=0, callbacks=[_First()]).fit(task, _dm())
     for k, v in saved.items():
         assert torch.equal(seen[k], v), k
     assert task.global_step == 1  # the step count starts afresh, not at the checkpoint's 4
 
 
-def test_resume_keeps_its_own_weights(tmp_path, tiny_net_kwargs, nonblind_ckpt):
+def test_resume_keeps_its_own_weights(tmp_path, tiny_net_kwargs, nonblind_ckpt, quiet_trainer):
     path, _ = nonblind_ckpt
     pl.seed_everything(1)
     task = BlindTask(VQVAE2(**tiny_net_kwargs), grid_size=0, weights=str(path))
-    trainer = _trainer(tmp_path / "b", 3, enable_checkpointing=False)
+    trainer = quiet_trainer(max_steps=3, limit_val_batches=0, default_root_dir=tmp_path / "b")
     trainer.fit(task, _dm())
     blind_ckpt = tmp_path / "blind.ckpt"
     trainer.save_checkpoint(blind_ckpt)
@@ -74,9 +63,8 @@ def test_resume_keeps_its_own_weights(tmp_path, tiny_net_kwargs, nonblind_ckpt):
         def on_train_start(self, trainer, module):
             seen.update({k: v.clone() for k, v in module.net.state_dict().items()})
 
-    _trainer(tmp_path / "r", 4, enable_checkpointing=False, callbacks=[_First()]).fit(
-        again, _dm(), ckpt_path=blind_ckpt
-    )
+    resumed = quiet_trainer(max_steps=4, limit_val_batches=0, callbacks=[_First()])
+    resumed.fit(again, _dm(), ckpt_path=blind_ckpt)
     for k, v in trained.items():
         assert torch.equal(seen[k], v), k
     loaded = BlindTask.load_from_checkpoint(blind_ckpt, net=VQVAE2(**tiny_net_kwargs))
