@@ -85,7 +85,7 @@ def test_missing_or_foreign_file_is_one_clear_error(tmp_path, tiny_net_kwargs):
         task.load_weights(tmp_path / "nope.ckpt")
     foreign = tmp_path / "head.ckpt"
     torch.save({"state_dict": {"head.weight": torch.zeros(2)}}, foreign)
-    with pytest.raises(CheckpointError, match=r"head\.ckpt: no network weights under 'net\.'"):
+    with pytest.raises(CheckpointError, match=r"^weights: .*head\.ckpt has no network sizes"):
         task.load_weights(foreign)
 
 

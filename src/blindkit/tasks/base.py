@@ -18,6 +18,7 @@ from blindkit.checkpoint import (
     TRAIN_SIZE_KEY,
     CheckpointError,
     load_checkpoint,
+    vqvae_from_checkpoint,
     weight_mismatch,
 )
 from blindkit.errors import BlindkitError
@@ -123,21 +124,19 @@ class VQTaskBase(OptimizerFactories):
     def load_weights(self, path: str | Path) -> None:
         """Copy the network of the checkpoint ``path`` into :attr:`net` (the ``weights`` warm start).
 
+        The file is read and checked by :func:`blindkit.checkpoint.load_vqvae`'s code (its sizes,
+        names, shapes and finite values); then its shapes are compared with this network's.
+
         Raises:
-            CheckpointError: one line naming the file: missing or unsafe, no network in it, or
-                weights of other shapes or names than this network's, or NaN/infinite ones.
+            CheckpointError: one line naming the file: missing or unsafe, no network sizes or
+                weights in it, NaN/infinite weights, or weights of other shapes or names than
+                this network's.
         """
         try:
-            ckpt = load_checkpoint(path)
+            donor = vqvae_from_checkpoint(load_checkpoint(path), path)
         except CheckpointError as exc:
             raise CheckpointError(f"weights: {exc}") from None
-        prefix = "net."
-        state = {k[len(prefix) :]: v for k, v in ckpt["state_dict"].items() if k.startswith(prefix)}
-        if not state or not all(isinstance(v, Tensor) for v in state.values()):
-            raise CheckpointError(
-                f"weights {path}: no network weights under {prefix!r} (not a blindkit VQ task "
-                "checkpoint)"
-            )
+        state = donor.state_dict()
         own = {k: tuple(v.shape) for k, v in self.net.state_dict().items()}
         parts = weight_mismatch(
             own, {k: tuple(v.shape) for k, v in state.items()}, labels=("file", "this network")
@@ -147,9 +146,6 @@ class VQTaskBase(OptimizerFactories):
                 f"weights {path}: the network does not match this task's ({'; '.join(parts)}); "
                 "give the same net sizes as the run that wrote it"
             )
-        bad = [k for k, v in state.items() if v.is_floating_point() and not v.isfinite().all()]
-        if bad:
-            raise CheckpointError(f"weights {path}: weight {bad[0]!r} holds NaN or infinite values")
         self.net.load_state_dict(state)
         self._weights_loaded = True
 
