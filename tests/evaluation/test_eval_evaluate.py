@@ -46,11 +46,14 @@ def test_metrics_json_validates_against_the_schema(evaluated: tuple[dict[str, An
         "identity",
         "telea",
         "navier_stokes",
+        "telea_vqvae",
     }
     assert {k for k, m in on_disk["methods"].items() if m["uses_mask"]} == {
         "telea",
         "navier_stokes",
+        "telea_vqvae",
     }
+    assert on_disk["methods"]["telea_vqvae"]["kind"] == "reference"
     assert on_disk["data_range"] == [0.0, 1.0]
     assert set(on_disk["codebook"]) == {"model", "vqvae_baseline"}
 
@@ -81,6 +84,61 @@ def test_empty_mask_is_skipped_and_figures_are_the_hand_computed_ones(
     got = disc["images"]["model"]["inside"]
     assert got["l1"] == pytest.approx(sum(l1s) / len(l1s), rel=1e-5)
     assert got["psnr"] == pytest.approx(sum(psnrs) / len(psnrs), rel=1e-5)
+
+
+def test_the_reference_is_the_baseline_fed_telea(
+    evaluated: tuple[dict[str, Any], Path], tiny_ckpts: dict[str, Path], tiny_overlay_set: Path
+) -> None:
+    """``telea_vqvae`` is D(E(Telea(x_c', M))) of the non-blind net, against x_c, by hand."""
+    from blindkit.evaluation.baselines import OpenCVInpainter
+    from blindkit.evaluation.leakage import LatentLeakage
+
+    metrics, _ = evaluated
+    net = load_vqvae(tiny_ckpts["vqvae"]).eval()
+    telea = OpenCVInpainter("telea", 3.0)
+    ds = OverlaySet(tiny_overlay_set, class_name="box")
+    psnrs, leak = [], LatentLeakage()
+    for item in ds:
+        m = item["overlay_mask"][None]
+        if m.sum() == 0:
+            continue
+        with torch.no_grad():
+            filled = telea(item["overlay"][None], m)
+            recon, enc_r = net(filled, update=False)
+            leak.update(net.encode(item["image"][None], update=False), enc_r, m)
+        mse = float(((recon[0].clamp(0, 1) - item["image"]).pow(2) * m[0]).sum() / (m.sum() * 3))
+        psnrs.append(10 * math.log10(1 / mse))
+    box = metrics["classes"]["box"]
+    got = box["images"]["telea_vqvae"]["inside"]["psnr"]
+    assert got == pytest.approx(sum(psnrs) / len(psnrs), rel=1e-4)
+    assert abs(got - box["images"]["telea"]["inside"]["psnr"]) > 0.1  # decoded, not Telea's
+    ref = box["leakage"]["telea_vqvae"]
+    assert ref["probe"]["n_test"] > 0
+    # the shift ratio needs pairs of different images across batches, so compare the per-level
+    # means of |e_c' - e_c| inside M, which are per image
+    mine = leak.compute()["latent_abs_diff"]
+    for level in ("top", "bottom"):
+        assert ref["latent_abs_diff"][level]["inside"] == pytest.approx(
+            mine[level]["inside"], rel=1e-4
+        )
+
+
+def test_no_reference_without_a_baseline_or_when_asked(
+    tiny_ckpts: dict[str, Path], tiny_overlay_set: Path
+) -> None:
+    alone = evaluate(tiny_ckpts["blind"], tiny_overlay_set, batch_size=4, progress=False)
+    off = evaluate(
+        tiny_ckpts["blind"],
+        tiny_overlay_set,
+        baseline_ckpt=tiny_ckpts["vqvae"],
+        batch_size=4,
+        progress=False,
+        reference=False,
+        max_images=2,
+    )
+    for m in (alone, off):
+        assert "telea_vqvae" not in m["methods"]
+        assert all("telea_vqvae" not in c["leakage"] for c in m["classes"].values())
 
 
 def test_baseline_rows_behave(evaluated: tuple[dict[str, Any], Path]) -> None:
@@ -219,3 +277,33 @@ def test_the_inpainting_radius_is_recorded(
     assert "radius_px" not in metrics["methods"]["model"]
     report = (out / "report.md").read_text()
     assert "Inpainting radius (`--inpaint-radius`): OpenCV Telea 5 px" in report
+
+
+def test_evaluate_cli_prints_the_reference_and_can_leave_it_out(
+    tiny_ckpts: dict[str, Path],
+    tiny_overlay_set: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    base = [
+        "evaluate",
+        "--ckpt",
+        str(tiny_ckpts["blind"]),
+        "--baseline-ckpt",
+        str(tiny_ckpts["vqvae"]),
+        "--overlay-set",
+        str(tiny_overlay_set),
+        "--max-images",
+        "3",
+        "--no-progress",
+    ]
+    assert blindkit_main([*base, "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("reference (Telea, then the non-blind model)") == 2  # one line per class
+    assert "latent shift ratio" in out
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert "Telea (M), then non-blind VQ-VAE" in report
+    assert blindkit_main([*base, "--out", str(tmp_path / "b"), "--no-reference"]) == 0
+    assert "reference" not in capsys.readouterr().out
+    metrics = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert "telea_vqvae" not in metrics["methods"]

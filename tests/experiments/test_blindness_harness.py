@@ -38,10 +38,13 @@ def test_trains_scores_and_writes_every_row(run) -> None:
             assert isinstance(r[key], float), (key, r)
         assert 0.0 <= r["probe"] <= 1.0 and r["probe_n_test"] > 0
         assert r["shift_ratio"] is not None and r["shift_ratio"] >= 0
+        # the reference: the non-blind model of the same seed fed Telea's inpainting
+        assert isinstance(r["reference_inside"], float) and r["reference_shift_ratio"] >= 0
     agg = {(a["eval_set"], a["variant"]): a for a in doc["aggregate"]}
     assert agg[("pasted", "paper")]["n_seeds"] == 2
     md = (out / "results.md").read_text()
     assert md.startswith("# Blindness ablation") and "| carpark | pasted | `shipped` |" in md
+    assert "Telea→non-blind in M" in md
     assert (out / "carpark_pasted.png").is_file() and (out / "carpark_rendered.png").is_file()
 
 
@@ -108,3 +111,13 @@ def test_every_variant_names_only_blind_task_arguments() -> None:
     params = set(inspect.signature(BlindTask).parameters)
     for name, (_, args) in VARIANTS.items():
         assert set(args) <= params, name
+
+
+def test_removal_share_by_hand() -> None:
+    from blindkit.experiments.blindness import removal_share
+
+    assert removal_share(13.0, 12.0, 16.0) == pytest.approx(0.25)
+    assert removal_share(16.0, 12.0, 16.0) == pytest.approx(1.0)
+    assert removal_share(11.0, 12.0, 16.0) == pytest.approx(-0.25)  # worse than non-blind
+    assert removal_share(13.0, 12.0, 12.0) is None  # the reference gains nothing
+    assert removal_share(None, 12.0, 16.0) is None

@@ -54,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--grid-images", type=int_in_range(0), default=6, help="rows of each class grid (6)"
     )
+    p.add_argument(
+        "--no-reference",
+        action="store_true",
+        help="with --baseline-ckpt, do not score the reference (the non-blind model fed "
+        "Telea's mask-given inpainting: a blind encoder as good as Telea)",
+    )
     add_overwrite(p, "the results of an earlier run in OUT")
     add_no_progress(p)
     return p
@@ -101,6 +107,7 @@ def main(argv: Sequence[str]) -> int:
             inpaint_radius=args.inpaint_radius,
             grid_images=args.grid_images,
             progress=not args.no_progress,
+            reference=not args.no_reference,
         )
     except BlindkitError as exc:  # checkpoints, data, evaluation: one line
         return report("blindkit evaluate", exc)
@@ -114,5 +121,13 @@ def main(argv: Sequence[str]) -> int:
             f"{name}: PSNR inside M, model (no mask) {_db(s['psnr_inside_model'])} vs "
             f"Telea (mask) {_db(s['psnr_inside_telea'])}; probe accuracy {acc}"
         )
+        if "telea_vqvae" in c["leakage"]:
+            ref = c["images"]["telea_vqvae"]["inside"]["psnr"]
+            ratio = {k: c["leakage"][k].get("latent_shift_ratio") for k in ("model", "telea_vqvae")}
+            shown = {k: "n/a" if v is None else f"{v:.3f}" for k, v in ratio.items()}
+            print(
+                f"{name}: reference (Telea, then the non-blind model) {_db(ref)} inside M; "
+                f"latent shift ratio {shown['model']}, reference {shown['telea_vqvae']}"
+            )
     print(f"wrote {args.out}/metrics.json and {args.out}/report.md")
     return 0

@@ -41,7 +41,7 @@ def grid_columns(with_baseline: bool) -> tuple[str, ...]:
         return GRID_COLUMNS
     return (*GRID_COLUMNS[:3], BASELINE_COLUMN, GRID_COLUMNS[3])
 #: Row order of the tables: mask-given baselines first, the evaluated model last (as the paper).
-ROW_ORDER = ("telea", "navier_stokes", "identity", "vqvae_baseline", "model")
+ROW_ORDER = ("telea", "navier_stokes", "identity", "telea_vqvae", "vqvae_baseline", "model")
 _REGION_TITLES = {
     "inside": "Inside the overlaid region M (the paper's Table IV protocol)",
     "outside": "Outside M (what each approach keeps of the rest of the image)",

@@ -6,7 +6,9 @@ For every class of the evaluation images, and on the very same images for every 
   from ``x_c'`` against ``x_c``, inside M (the paper's protocol), outside M and over the
   whole image. Rows: the model, ``D(E(x_c'))`` *without* the mask; identity (``x_c'``);
   OpenCV Telea and Navier-Stokes inpainting *given* the mask; and the non-blind VQ-VAE
-  (no mask) when its checkpoint is given;
+  (no mask) when its checkpoint is given; and then the **reference** ``D(E(Telea(x_c', M)))``
+  of that non-blind network fed the Telea inpainting: what a blind encoder exactly as good as
+  mask-given inpainting would score on every figure, the latent shift ratio included;
 * **latent leakage** (:mod:`~blindkit.evaluation.leakage`) and a **linear probe**
   (:mod:`~blindkit.evaluation.probe`) for each network;
 * **codebook health** (:mod:`~blindkit.evaluation.codebook`) over the whole set.
@@ -44,12 +46,15 @@ from blindkit.evaluation.sources import (
     overlay_set_sources,
     recipe_sources,
 )
-from blindkit.models.vqvae2 import VQVAE2
+from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 from blindkit.outputs import move_into, sibling
 
-__all__ = ["EvaluationError", "evaluate", "machine_description"]
+__all__ = ["REFERENCE_KEY", "EvaluationError", "evaluate", "machine_description"]
 
 MODEL_KEY, BASELINE_KEY = "model", "vqvae_baseline"
+#: The non-blind network fed Telea's mask-given inpainting: a blind encoder as good as Telea.
+REFERENCE_KEY = "telea_vqvae"
+_REFERENCE_INPUT = "telea"
 
 
 def machine_description(device: str | torch.device = "cpu") -> str:
@@ -75,11 +80,19 @@ class _ClassState:
     n_images: int = 0
 
 
-def _method_table(nets: dict[str, VQVAE2], restorers: list[Restorer]) -> dict[str, Any]:
+def _method_table(
+    nets: dict[str, VQVAE2], restorers: list[Restorer], reference: bool
+) -> dict[str, Any]:
     labels = {MODEL_KEY: "Model", BASELINE_KEY: "Non-blind VQ-VAE"}
     table: dict[str, Any] = {
         k: {"label": labels[k], "uses_mask": False, "kind": "model"} for k in nets
     }
+    if reference:
+        table[REFERENCE_KEY] = {
+            "label": "Telea (M), then non-blind VQ-VAE",
+            "uses_mask": True,
+            "kind": "reference",
+        }
     for r in restorers:
         table[r.key] = {"label": r.label, "uses_mask": r.uses_mask, "kind": "baseline"}
         radius = getattr(r, "radius", None)
@@ -99,14 +112,16 @@ def _run_class(
     pooling: Pooling,
     grid_images: int,
     progress: bool,
+    reference: bool,
 ) -> _ClassState:
     from tqdm import tqdm
 
-    keys = [*nets, *(r.key for r in restorers)]
+    encoders = [*nets, *([REFERENCE_KEY] if reference else [])]
+    keys = [*encoders, *(r.key for r in restorers)]
     state = _ClassState(
         images={k: RegionMetrics(min_area, DATA_RANGE).to(device) for k in keys},
-        leakage={k: LatentLeakage(min_area).to(device) for k in nets},
-        features={k: ProbeFeatures(pooling).to(device) for k in nets},
+        leakage={k: LatentLeakage(min_area).to(device) for k in encoders},
+        features={k: ProbeFeatures(pooling).to(device) for k in encoders},
     )
     for x_c, x_o, m in tqdm(
         source.batches(),
@@ -122,15 +137,22 @@ def _run_class(
                 "needs sides divisible by 8 (write the overlay set at such a size)"
             )
         outputs: dict[str, Tensor] = {}
+        clean: dict[str, VQVAE2Encoding] = {}
         for key, net in nets.items():
             recon, enc_o = net(x_o, update=False)
-            enc_c = net.encode(x_c, update=False)
+            enc_c = clean[key] = net.encode(x_c, update=False)
             outputs[key] = recon.float().clamp(0, 1)
             state.leakage[key].update(enc_c, enc_o, m)
             counters[key].update(enc_c, enc_o)
             state.features[key].update(enc_c.latent(), enc_o.latent())
         for r in restorers:
             outputs[r.key] = r(x_o, m)
+        if reference:  # the non-blind network on what mask-given inpainting restored
+            recon, enc_r = nets[BASELINE_KEY](outputs[_REFERENCE_INPUT], update=False)
+            outputs[REFERENCE_KEY] = recon.float().clamp(0, 1)
+            enc_c = clean[BASELINE_KEY]
+            state.leakage[REFERENCE_KEY].update(enc_c, enc_r, m)
+            state.features[REFERENCE_KEY].update(enc_c.latent(), enc_r.latent())
         for key, pred in outputs.items():
             state.images[key].update(pred, x_c, m)
         have = sum(t.shape[0] for t in state.grid[0]) if state.grid else 0
@@ -194,6 +216,7 @@ def evaluate(
     min_mask_area: float = 1.0,
     grid_images: int = 6,
     progress: bool = True,
+    reference: bool = True,
 ) -> dict[str, Any]:
     """Score the blindness of a checkpoint against mask-given inpainting.
 
@@ -215,6 +238,9 @@ def evaluate(
             that region (and counted in ``skipped``).
         grid_images: rows of each class's PNG grid.
         progress: progress bars on stderr.
+        reference: with ``baseline_ckpt``, also score the non-blind network fed Telea's
+            mask-given inpainting of ``x_c'`` (key ``telea_vqvae``): the figures of a blind
+            encoder exactly as good as Telea, the floor of the latent shift ratio included.
 
     Returns:
         The metrics dict (schema: :data:`~blindkit.evaluation.schema.METRICS_SCHEMA`).
@@ -241,6 +267,7 @@ def evaluate(
         OpenCVInpainter("telea", inpaint_radius),
         OpenCVInpainter("navier_stokes", inpaint_radius),
     ]
+    reference = reference and BASELINE_KEY in nets
     counters = {k: CodebookCounter(net) for k, net in nets.items()}
     classes: dict[str, Any] = {}
     grids: dict[str, list[list[Tensor]]] = {}
@@ -255,6 +282,7 @@ def evaluate(
             probe_pooling,
             grid_images,
             progress,
+            reference,
         )
         images = {
             k: {r: mm.as_dict() for r, mm in acc.compute().items()} for k, acc in st.images.items()
@@ -279,7 +307,7 @@ def evaluate(
         "data_range": [0.0, DATA_RANGE],
         "psnr_cap_db": PSNR_CAP_DB,
         "min_mask_area": float(min_mask_area),
-        "methods": _method_table(nets, restorers),
+        "methods": _method_table(nets, restorers, reference),
         "classes": classes,
         "codebook": {k: c.summary() for k, c in counters.items()},
     }

@@ -70,7 +70,7 @@ METRICS_SCHEMA: dict[str, Any] = {
             {
                 "label": {"type": "string"},
                 "uses_mask": {"type": "boolean"},
-                "kind": {"enum": ["model", "baseline"]},
+                "kind": {"enum": ["model", "baseline", "reference"]},
                 "radius_px": {"type": "number", "exclusiveMinimum": 0},
             },
             required=["label", "uses_mask", "kind"],

@@ -39,6 +39,7 @@ __all__ = [
     "VARIANTS",
     "BlindnessError",
     "BlindnessPreset",
+    "removal_share",
     "run_blindness",
 ]
 
@@ -209,6 +210,20 @@ def _fit(
     return ckpt, wall
 
 
+def removal_share(
+    blind: float | None, nonblind: float | None, reference: float | None
+) -> float | None:
+    """How much of the reference's gain inside M the blind model makes: 0 none, 1 all.
+
+    ``(blind − non-blind) / (reference − non-blind)`` of the PSNRs inside M, where the
+    reference is the non-blind model fed Telea's mask-given inpainting. ``None`` when a figure
+    is missing or the reference gains nothing over the non-blind model.
+    """
+    if blind is None or nonblind is None or reference is None or reference <= nonblind:
+        return None
+    return (blind - nonblind) / (reference - nonblind)
+
+
 def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
     """The figures of one (variant, evaluation set) from ``evaluate``'s metrics."""
     from blindkit.checkpoint import load_checkpoint
@@ -248,6 +263,14 @@ def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
         bl = c["leakage"]["vqvae_baseline"]
         row["nonblind_shift_ratio"] = bl.get("latent_shift_ratio")
         row["nonblind_probe"] = bl["probe"]["accuracy"]
+    if "telea_vqvae" in c["leakage"]:  # the non-blind model fed Telea's mask-given inpainting
+        row["reference_inside"] = psnr("telea_vqvae", "inside")
+        row["reference_outside"] = psnr("telea_vqvae", "outside")
+        row["reference_shift_ratio"] = c["leakage"]["telea_vqvae"].get("latent_shift_ratio")
+        row["reference_probe"] = c["leakage"]["telea_vqvae"]["probe"]["accuracy"]
+        row["removal_share"] = removal_share(
+            row["psnr_inside"], row.get("nonblind_inside"), row["reference_inside"]
+        )
         bb = metrics["codebook"]["vqvae_baseline"]
         for lv in ("top", "bottom"):
             row[f"nonblind_perplexity_{lv}"] = bb[lv]["perplexity"]

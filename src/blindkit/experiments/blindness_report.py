@@ -19,6 +19,8 @@ _FIGURES = (
     "navier_stokes_inside",
     "identity_inside",
     "nonblind_inside",
+    "reference_inside",
+    "removal_share",
     "psnr_outside",
     "nonblind_outside",
     "psnr_whole",
@@ -32,6 +34,7 @@ _FIGURES = (
     "nonblind_usage_bottom",
     "shift_ratio",
     "nonblind_shift_ratio",
+    "reference_shift_ratio",
     "probe",
     "nonblind_probe",
     "loss_l_end_over_min",
@@ -108,10 +111,10 @@ def render_results(results: dict[str, Any]) -> str:
         *[f"- `{k}`: {v}" for k, v in results["variants"].items()],
         "",
         "| dataset | eval set | variant | in M | Telea (M) | NS (M) | identity | non-blind in M "
-        "| in − Telea | in − non-blind | outside M | non-blind outside | out − non-blind | "
-        "whole | shift ratio (non-blind) | probe % (non-blind) | ±CI | perplexity top/bottom "
+        "| Telea→non-blind in M | removal share | in − Telea | in − non-blind | outside M | non-blind outside | out − non-blind | "
+        "whole | shift ratio (non-blind; Telea→non-blind) | probe % (non-blind) | ±CI | perplexity top/bottom "
         "blind÷non-blind | usage top/bottom blind÷non-blind | L_l end/min | train s |",
-        "|---|---|---|" + "---:|" * 19,
+        "|---|---|---|" + "---:|" * 21,
     ]
     for a in aggregate(results["rows"]):
         ci = a.get("probe_ci_halfwidth")
@@ -119,11 +122,13 @@ def render_results(results: dict[str, Any]) -> str:
             f"| {a['dataset']} | {a['eval_set']} | `{a['variant']}` | {_pm(a, 'psnr_inside')} | "
             f"{_pm(a, 'telea_inside')} | {_pm(a, 'navier_stokes_inside')} | "
             f"{_pm(a, 'identity_inside')} | {_pm(a, 'nonblind_inside')} | "
+            f"{_pm(a, 'reference_inside')} | {_pm(a, 'removal_share')} | "
             f"{_diff(a, 'psnr_inside', 'telea_inside')} | "
             f"{_diff(a, 'psnr_inside', 'nonblind_inside')} | {_pm(a, 'psnr_outside')} | "
             f"{_pm(a, 'nonblind_outside')} | {_diff(a, 'psnr_outside', 'nonblind_outside')} | "
             f"{_pm(a, 'psnr_whole')} | {_pm(a, 'shift_ratio', 3)} "
-            f"({_pm(a, 'nonblind_shift_ratio', 3)}) | {_pm(a, 'probe', 1, 100)} "
+            f"({_pm(a, 'nonblind_shift_ratio', 3)}; {_pm(a, 'reference_shift_ratio', 3)}) | "
+            f"{_pm(a, 'probe', 1, 100)} "
             f"({_pm(a, 'nonblind_probe', 1, 100)}) | "
             f"{'n/a' if ci is None else f'{100 * ci:.1f}'} | "
             f"{_ratio(a, 'perplexity_top', 'nonblind_perplexity_top')} / "
@@ -135,7 +140,11 @@ def render_results(results: dict[str, Any]) -> str:
     lines += [
         "",
         "Shift ratio: mean |e(x_c') − e(x_c)| over mean |e(x_i) − e(x_j)| between different "
-        "held-out images (0 = blind). Probe: a linear classifier telling e_c from e_c' on "
+        "held-out images (0 = blind). Telea→non-blind: the non-blind model fed Telea's "
+        "mask-given inpainting of x_c', i.e. what a blind encoder exactly as good as Telea "
+        "would score (its shift ratio is the floor that such an encoder reaches). Removal share: "
+        "(in M − non-blind in M) / (Telea→non-blind in M − non-blind in M), 1 = as blind "
+        "as mask-given inpainting. Probe: a linear classifier telling e_c from e_c' on "
         "held-out pairs (50 % = blind; pairs of one background kept on one side), with the "
         "half-width of its 95 % Wilson interval. L_l end/min: the last 50-step window mean of "
         "L_l over its smallest (runaway when large).",
