@@ -47,10 +47,12 @@ def test_headline_is_what_metrics_json_holds(run) -> None:
     assert h["psnr_blind"] == car["images"]["model"]["inside"]["psnr"]
     assert h["psnr_telea"] == car["images"]["telea"]["inside"]["psnr"]
     assert h["psnr_nonblind"] == car["images"]["vqvae_baseline"]["inside"]["psnr"]
+    assert h["psnr_reference"] == car["images"]["telea_vqvae"]["inside"]["psnr"]
     assert h["blind_beats_telea"] == (h["psnr_blind"] > h["psnr_telea"])
     assert h["n_images"] == summary["overlay_set_images"] == 8
     report = (out / "report.md").read_text()
     assert f"{h['psnr_blind']:.2f}" in report and f"{h['psnr_telea']:.2f}" in report
+    assert f"| {h['psnr_reference']:.2f} |" in report
 
 
 def test_trains_through_the_recipe_on_coco_data_and_identically(run) -> None:

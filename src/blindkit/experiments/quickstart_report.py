@@ -53,6 +53,7 @@ def headline(metrics: dict[str, Any], class_name: str = CLASS) -> dict[str, Any]
         "psnr_telea": inside["telea"],
         "psnr_navier_stokes": inside["navier_stokes"],
         "psnr_nonblind": inside.get("vqvae_baseline"),
+        "psnr_reference": inside.get("telea_vqvae"),
         "psnr_identity": inside["identity"],
         "blind_minus_telea": s["model_minus_telea_psnr_db"],
         "blind_beats_telea": s["model_beats_telea"],
@@ -76,7 +77,7 @@ def _headline_rows(title: str, h: dict[str, Any]) -> list[str]:
     return [
         f"| {title} ({h['n_images']} images) | {_db(h['psnr_blind'])} | {_db(h['psnr_telea'])} | "
         f"{_db(h['psnr_navier_stokes'])} | {_db(h['psnr_nonblind'])} | "
-        f"{_db(h['psnr_identity'])} | {format_probe(h['probe_blind'])} | "
+        f"{_db(h.get('psnr_reference'))} | {_db(h['psnr_identity'])} | {format_probe(h['probe_blind'])} | "
         f"{format_probe(h['probe_nonblind'])} |"
     ]
 
@@ -124,8 +125,9 @@ def render_quickstart_report(summary: dict[str, Any], evaluation_report: str) ->
         "e_c from e_c' (50% = blind).",
         "",
         "| Evaluation set | Blind *(No Mask)* | Telea *(Mask)* | Navier-Stokes *(Mask)* | "
-        "Non-blind *(No Mask)* | Identity | probe, blind | probe, non-blind |",
-        "|---|---:|---:|---:|---:|---:|---|---|",
+        "Non-blind *(No Mask)* | Telea, then non-blind *(Mask)* | Identity | probe, blind | "
+        "probe, non-blind |",
+        "|---|---:|---:|---:|---:|---:|---:|---|---|",
         *_headline_rows("overlay set, pasted cars", h),
         *_headline_rows("rendered pairs, cars in the scene", r),
         "",
@@ -155,6 +157,8 @@ def print_headline(summary: dict[str, Any], out: Path) -> None:
         print(f"  blind VQ-VAE-2, no mask   {_db(h['psnr_blind']):>6}")
         print(f"  OpenCV Telea, given M     {_db(h['psnr_telea']):>6}")
         print(f"  non-blind VQ-VAE, no mask {_db(h['psnr_nonblind']):>6}")
+        if h.get("psnr_reference") is not None:  # a blind encoder as good as Telea
+            print(f"  Telea, then non-blind     {_db(h['psnr_reference']):>6}")
         print(
             f"  blind minus Telea         {'   n/a' if diff is None else f'{diff:+6.2f}'}  "
             f"({'beats' if h['blind_beats_telea'] else 'does not beat'} Telea)"
