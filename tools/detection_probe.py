@@ -278,7 +278,6 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--ckpt", required=True)
     d.add_argument("--overlay-set", required=True)
     args = p.parse_args(argv)
-    torch.set_num_threads(max(1, torch.get_num_threads()))
     if args.what == "score-mask-given":
         res: dict[str, Any] = score_mask_given(args.ckpt, args.baseline_ckpt, args.overlay_set)
     else:
