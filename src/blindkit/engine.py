@@ -50,6 +50,7 @@ from blindkit.engine_parser import (
     RecipeCLI,
     RecipeParser,
 )
+from blindkit.allocator import retain_freed_memory
 from blindkit.error_lines import build_error
 from blindkit.errors import BlindkitError
 from blindkit.precision import resolve_trainer_precision, warn_if_emulated
@@ -230,6 +231,7 @@ def run(built: Built) -> Result:
         EngineError: ``fit`` ended without writing a checkpoint (a trainer without
             checkpointing: read ``built.trainer`` instead).
     """
+    retain_freed_memory()  # training steps reuse freed pages (blindkit.allocator)
     kwargs = dict(built.kwargs)
     if built.datamodule is not None:
         kwargs["datamodule"] = built.datamodule

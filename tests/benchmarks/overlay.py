@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 import torch
 
+from blindkit.allocator import retain_freed_memory
 from blindkit.data.overlay import Overlay
 from blindkit.models import VQVAE2
 from blindkit.precision import native_bf16
@@ -148,7 +149,14 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument(
+        "--allocator",
+        choices=("retain", "system"),
+        default="retain",
+        help="retain: keep freed memory as blindkit commands do (blindkit.allocator)",
+    )
     args = ap.parse_args()
+    retained = args.allocator == "retain" and retain_freed_memory()
     device = torch.device(args.device)
     cv2.setNumThreads(1)  # a DataLoader worker's view
     k128, cv128 = _compositing(128, device, args.repeats)
@@ -169,6 +177,7 @@ def main() -> None:
                 "fraction_of_step_128_bf16": round(k128 / step16, 4) if step16 else None,
                 "speedup_vs_opencv_128_kornia_1thread": round(cv128 / k128_1, 3),
                 "precision": "32-true",
+                "allocator": "retain" if retained else "system",
                 "kornia_ms_128": round(k128 * 1e3, 2),
                 "kornia_ms_256": round(k256 * 1e3, 2),
                 "kornia_ms_128_1thread": round(k128_1 * 1e3, 2),

@@ -39,6 +39,8 @@ from pathlib import Path
 
 import torch
 
+from blindkit.allocator import retain_freed_memory
+
 
 def _scenes(root: Path, n: int, size: int) -> list[Path]:
     from blindkit.data import shape_pairs
@@ -72,7 +74,14 @@ def main() -> None:
     p.add_argument(
         "--work-size", type=int, default=0, help="--size of remove (0: native, the default here)"
     )
+    p.add_argument(
+        "--allocator",
+        choices=("retain", "system"),
+        default="retain",
+        help="retain: keep freed memory as blindkit commands do (blindkit.allocator)",
+    )
     args = p.parse_args()
+    retained = args.allocator == "retain" and retain_freed_memory()
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     defaults = build_parser().parse_args(["x", "--ckpt", "c", "--out", "o"])
@@ -139,6 +148,7 @@ def main() -> None:
         net=net.config,
         weights=args.ckpt or "random",
         repeats=args.repeats,
+        allocator="retain" if retained else "system",
         threads=torch.get_num_threads(),
         torch=torch.__version__,
         machine=f"{platform.machine()} {os.cpu_count()} CPUs",

@@ -10,8 +10,13 @@ machine affects them alike.
 (:func:`blindkit.precision.native_bf16`: AMX or AVX512-BF16); elsewhere its keys are ``null``
 (an emulated bf16 step is 14-22x slower than fp32). ``--bf16 on`` measures it anyway.
 
+``--allocator retain`` (the default) keeps freed memory in the process as ``blindkit``'s
+training does (:func:`blindkit.allocator.retain_freed_memory`); ``system`` leaves glibc's
+defaults, under which the pair step page-faults on every step. The minor page faults per
+step are printed for both tasks.
+
 Usage: python tests/benchmarks/train_step.py [--steps 6] [--size 128] [--batch 16]
-[--bf16 auto|on|off]
+[--bf16 auto|on|off] [--allocator retain|system]
 """
 
 from __future__ import annotations
@@ -20,11 +25,13 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import time
 
 import torch
 
+from blindkit.allocator import retain_freed_memory
 from blindkit.data import shape_pairs
 from blindkit.models import VQVAE2
 from blindkit.precision import native_bf16
@@ -58,7 +65,9 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--bf16", choices=("auto", "on", "off"), default="auto")
+    p.add_argument("--allocator", choices=("retain", "system"), default="retain")
     args = p.parse_args()
+    retained = args.allocator == "retain" and retain_freed_memory()
     with_bf16 = args.bf16 == "on" or (args.bf16 == "auto" and native_bf16("cpu"))
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -71,14 +80,17 @@ def main() -> None:
         runs[("image", prec)] = _step_fn(VQVAETask(VQVAE2()).train(), images, bf16)
         runs[("pair", prec)] = _step_fn(BlindTask(VQVAE2()).train(), pairs, bf16)
     times: dict[tuple[str, str], list[float]] = {k: [] for k in runs}
+    faults: dict[tuple[str, str], list[int]] = {k: [] for k in runs}
     for _ in range(args.warmup):
         for fn in runs.values():
             fn()
     for _ in range(args.steps):  # interleaved: the same load hits every variant
         for key, fn in runs.items():
+            f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             t0 = time.perf_counter()
             fn()
             times[key].append(time.perf_counter() - t0)
+            faults[key].append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0)
     med = {k: statistics.median(v) for k, v in times.items()}
     b = args.batch
 
@@ -94,6 +106,9 @@ def main() -> None:
         "pair_over_image_bf16": ratio(med.get(("pair", "bf16"), 0.0), ("image", "bf16")),
         "bf16_speedup": ratio(med[("pair", "fp32")], ("pair", "bf16")),
         "bf16_speedup_image": ratio(med[("image", "fp32")], ("image", "bf16")),
+        "page_faults_per_step_image": int(statistics.median(faults[("image", "fp32")])),
+        "page_faults_per_step_pair": int(statistics.median(faults[("pair", "fp32")])),
+        "allocator": "retain" if retained else "system",
         "bf16": "measured" if with_bf16 else "skipped: this CPU emulates bf16",
         "size": args.size,
         "batch": b,

@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from blindkit.allocator import retain_freed_memory
 from blindkit.cli import messages
 from blindkit.cli.commands import COMMANDS
 from blindkit.errors import BlindkitError
@@ -129,6 +130,7 @@ def _run(args: list[str]) -> int:
         print(f"blindkit {__version__}")
         return 0
     command = args[0]
+    retain_freed_memory()  # one process per command: its steps reuse freed pages
     if command in LIGHTNING_COMMANDS:
         from blindkit.cli.lightning import main as run_stage
 
