@@ -63,12 +63,14 @@ def _head(name: str, c: int, p, storeys: int) -> nn.Module:
         )
     if name == "resnet":
         return ResidualPoseHead(c, (64, 128), pool=1, hidden=p.posenet_hidden, storeys=storeys)
+    if name == "resnet_s":
+        return ResidualPoseHead(c, (32, 64), pool=1, hidden=p.posenet_hidden, storeys=storeys)
     if name == "resnet4":
         return ResidualPoseHead(c, (64, 128), pool=4, hidden=p.posenet_hidden, storeys=storeys)
     raise SystemExit(f"unknown head {name!r}; choose from {HEADS}")
 
 
-HEADS = ("base", "wide", "resnet", "resnet4")
+HEADS = ("base", "wide", "resnet", "resnet_s", "resnet4")
 
 
 def main() -> None:

@@ -42,6 +42,7 @@ from typing import Any
 
 import lightning.pytorch as pl
 
+from blindkit.allocator import retain_freed_memory
 from blindkit.engine_parser import (
     CLASS_KEYS,
     EngineError,
@@ -50,7 +51,6 @@ from blindkit.engine_parser import (
     RecipeCLI,
     RecipeParser,
 )
-from blindkit.allocator import retain_freed_memory
 from blindkit.error_lines import build_error
 from blindkit.errors import BlindkitError
 from blindkit.precision import resolve_trainer_precision, warn_if_emulated
