@@ -18,6 +18,12 @@ augmentation, storey term and schedule:
     python tools/diagnose_localisation.py runs/cp1/data/crossrun --epochs 100 --augment geo
         --storey 10 --encoder runs/cp1/encoders/nonblind.ckpt --head base,wide,resnet
 
+``--telea test`` also scores each test run on its frames with every car inpainted by OpenCV's
+Telea from the run's own car masks (``instances.json``), and prints the car sensitivity
+between the first two inpainted runs: what a pose model fed no car pixel at all, by
+mask-given inpainting, still moves when the cars change. ``--telea all`` trains on inpainted
+frames too.
+
 ``--storey W`` trains with the storey term of ``PoseRegressionTask`` at weight W (0: none, the
 paper's PoseNet; one storey logit per floor, the height anchored on the predicted storey).
 """
@@ -25,6 +31,7 @@ paper's PoseNet; one storey logit per floor, the height anchored on the predicte
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import time
@@ -43,6 +50,7 @@ from blindkit.downstream import (
     ResNetBackbone,
     pose_errors,
 )
+from blindkit.evaluation.baselines import OpenCVInpainter
 from blindkit.experiments.carpark_presets import PRESETS
 from blindkit.experiments.carpark_stages import car_sensitivity, fit_pose, predict
 from blindkit.sim.carpark.layout import CarparkLayout
@@ -70,6 +78,36 @@ def _head(name: str, c: int, p, storeys: int) -> nn.Module:
     raise SystemExit(f"unknown head {name!r}; choose from {HEADS}")
 
 
+def car_masks(ds: PoseFrames) -> torch.Tensor:
+    """``(N, 1, H, W)``: the union of the car instances of each of ``ds``'s frames."""
+    from pycocotools import mask as mask_utils
+
+    doc = json.loads((ds.folder / "instances.json").read_text())
+    ids = {img["file_name"]: img["id"] for img in doc["images"]}
+    h, w = ds[0]["image"].shape[-2:]
+    out = torch.zeros(len(ds), 1, h, w)
+    row = {ids[f"images/{f.name}"]: i for i, f in enumerate(ds.files)}
+    for a in doc["annotations"]:
+        i = row.get(a["image_id"])
+        if i is not None:
+            m = torch.from_numpy(mask_utils.decode(a["segmentation"]).astype("float32"))
+            out[i, 0] = out[i, 0].maximum(m)
+    return out
+
+
+def telea_frames(ds: PoseFrames) -> PoseFrames:
+    """A copy of ``ds`` whose frames have every car inpainted (Telea, radius 3)."""
+    images = torch.stack([ds[i]["image"] for i in range(len(ds))])
+    masks = car_masks(ds)
+    filled = torch.cat(
+        [OpenCVInpainter()(x, m) for x, m in zip(images.split(64), masks.split(64), strict=True)]
+    )
+    out = copy.copy(ds)
+    out.images = list(filled)
+    out.sequence = f"{ds.sequence} (Telea)"
+    return out
+
+
 HEADS = ("base", "wide", "resnet", "resnet_s", "resnet4")
 
 
@@ -89,12 +127,28 @@ def main() -> None:
     ap.add_argument("--storey", default="0", help="comma-separated storey-term weights (0: off)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--encoder", help="a VQ-VAE checkpoint: train heads on it, not PoseNet")
+    ap.add_argument("--telea", choices=("off", "test", "all"), default="off")
+    ap.add_argument("--lr", type=float, help="learning rate (default: the preset's pose_lr)")
     ap.add_argument("--head", default="base", help=f"comma-separated, from {list(HEADS)}")
     args = ap.parse_args()
     torch.set_num_threads(1)
     p = PRESETS["small"]
     train = PoseFrames(args.root, args.train)
     tests = {t: PoseFrames(args.root, t) for t in args.test.split(",")}
+    if args.telea != "off":
+        inpainted = {f"{t} (Telea)": telea_frames(ds) for t, ds in tests.items()}
+        print(
+            json.dumps(
+                {
+                    f"car_pixels {t}": round(float(car_masks(ds).mean()), 4)
+                    for t, ds in tests.items()
+                }
+            ),
+            flush=True,
+        )
+        tests = {**tests, **inpainted}
+        if args.telea == "all":
+            train = telea_frames(train)
     half = 0.5 * CarparkLayout().floor_height
     storeys = int(train.poses["floor"].max()) + 1
     heads = args.head.split(",") if args.encoder else ["posenet"]
@@ -125,7 +179,7 @@ def main() -> None:
             task = PoseRegressionTask(
                 args.encoder,
                 _head(head, 2 * p.vq_embed_dim, p, k),
-                lr=p.pose_lr,
+                lr=args.lr or p.pose_lr,
                 lr_step=max(1, epochs // 3),
                 augment=augment,
                 storey_weight=weight if weight > 0 else 10.0,
@@ -136,6 +190,7 @@ def main() -> None:
             "model": head,
             "augment": aug,
             "epochs": epochs,
+            "lr": args.lr or p.pose_lr,
             "storey_weight": weight,
             "fit_s": round(time.perf_counter() - t0),
             "load": round(os.getloadavg()[0], 1),
@@ -151,13 +206,16 @@ def main() -> None:
                 "storey": round(float((dz < half).float().mean()), 3),
                 "z_mae": round(float(dz.mean()), 2),
             }
-        views = list(tests.values())[:2]
-        if len(views) == 2 and len(views[0]) == len(views[1]):
-            try:
-                change = car_sensitivity(task, *views)
-                row["car_sensitivity"] = {k: round(v, 2) for k, v in change.items()}
-            except ValueError:  # not the same views: no sensitivity to report
-                pass
+        pairs = {"car_sensitivity": list(tests.values())[:2]}
+        if args.telea != "off":
+            pairs["car_sensitivity_telea"] = [v for k, v in tests.items() if "(Telea)" in k][:2]
+        for key, views in pairs.items():
+            if len(views) == 2 and len(views[0]) == len(views[1]):
+                try:
+                    change = car_sensitivity(task, *views)
+                    row[key] = {k: round(v, 2) for k, v in change.items()}
+                except ValueError:  # not the same views: no sensitivity to report
+                    pass
         print(json.dumps(row), flush=True)
 
 
