@@ -2,9 +2,9 @@
 # one preset per top-level key, one setting a line; every key is checked against Preset's
 # fields and types when blindkit loads this file.
 
-# A 2-core CPU, one seed: 64 px, a frame every metre, short trainings. About 57 minutes from
-# nothing on an AVX2-only EPYC in fp32 with conv heads (2026-12-18); the residual heads add an
-# estimated 35 (not yet run from nothing; the target is 30, see docs/localisation.md).
+# A 2-core CPU, one seed: 64 px, a frame every metre, short trainings. From nothing with the
+# residual heads: 39.8 minutes on an AVX512-BF16 EPYC in bf16 (2026-12-20) and 109 minutes on
+# an AVX2-only EPYC in fp32 (2026-12-23), both at load 2; the target is 30 (docs/localisation.md).
 small:
   size: 64
   floor_spacing: 0.5
