@@ -95,10 +95,13 @@ def car_masks(ds: PoseFrames) -> torch.Tensor:
     return out
 
 
-def telea_frames(ds: PoseFrames) -> PoseFrames:
-    """A copy of ``ds`` whose frames have every car inpainted (Telea, radius 3)."""
+def telea_frames(ds: PoseFrames, masks: torch.Tensor | None = None) -> PoseFrames:
+    """A copy of ``ds`` whose frames have every car inpainted (Telea, radius 3).
+
+    ``masks`` are ``car_masks(ds)``, computed here when not given.
+    """
     images = torch.stack([ds[i]["image"] for i in range(len(ds))])
-    masks = car_masks(ds)
+    masks = car_masks(ds) if masks is None else masks
     filled = torch.cat(
         [OpenCVInpainter()(x, m) for x, m in zip(images.split(64), masks.split(64), strict=True)]
     )
@@ -136,16 +139,9 @@ def main() -> None:
     train = PoseFrames(args.root, args.train)
     tests = {t: PoseFrames(args.root, t) for t in args.test.split(",")}
     if args.telea != "off":
-        inpainted = {f"{t} (Telea)": telea_frames(ds) for t, ds in tests.items()}
-        print(
-            json.dumps(
-                {
-                    f"car_pixels {t}": round(float(car_masks(ds).mean()), 4)
-                    for t, ds in tests.items()
-                }
-            ),
-            flush=True,
-        )
+        masks = {t: car_masks(ds) for t, ds in tests.items()}
+        inpainted = {f"{t} (Telea)": telea_frames(ds, masks[t]) for t, ds in tests.items()}
+        print(json.dumps({f"car_pixels {t}": round(float(m.mean()), 4) for t, m in masks.items()}))
         tests = {**tests, **inpainted}
         if args.telea == "all":
             train = telea_frames(train)
