@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import json
 import sys
 from pathlib import Path
@@ -15,35 +15,24 @@ from pycocotools import mask as mask_utils
 from blindkit.cli import main as cli
 from blindkit.downstream import PoseFrames
 
-_TOOL = Path(__file__).resolve().parents[2] / "tools" / "diagnose_localisation.py"
+_TOOLS = Path(__file__).resolve().parents[2] / "tools"
 
 
 @pytest.fixture(scope="module")
 def tool():
-    spec = importlib.util.spec_from_file_location("diagnose_localisation", _TOOL)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["diagnose_localisation"] = mod
-    spec.loader.exec_module(mod)
-    yield mod
-    sys.modules.pop("diagnose_localisation", None)
+    sys.path.insert(0, str(_TOOLS))  # the tool imports nothing from tools/: only itself
+    try:
+        yield importlib.import_module("diagnose_localisation")
+    finally:
+        sys.path.remove(str(_TOOLS))
+        sys.modules.pop("diagnose_localisation", None)
 
 
 @pytest.fixture(scope="module")
 def frames(tmp_path_factory) -> PoseFrames:
     out = tmp_path_factory.mktemp("carpark")
-    argv = ["data", "carpark", "--out", str(out), "--size", "32", "--floors", "2"]
-    argv += [
-        "--runs",
-        "D1T1",
-        "--cameras",
-        "centre",
-        "--spacing",
-        "4",
-        "--pretrain",
-        "0",
-        "--quiet",
-    ]
-    assert cli(argv) == 0
+    opts = "--size 32 --floors 2 --runs D1T1 --cameras centre --spacing 4 --pretrain 0 --quiet"
+    assert cli(["data", "carpark", "--out", str(out), *opts.split()]) == 0
     return PoseFrames(out, "D1T1/centre")
 
 
