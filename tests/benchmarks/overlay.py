@@ -8,6 +8,10 @@ Prints ONE JSON line:
   call on the same work (batch 64, one object per background, fp32), medians of repeats. The
   ``kornia_ms_*`` keys keep their name; they time ``Overlay`` (crop and paste since issue 11,
   kornia only for blur and colour);
+* ``bound_vs_opencv_128`` / ``_256``: the OpenCV time divided by the part of an ``Overlay``
+  call no compositing design can skip: allocating the three fresh outputs (image, soft and
+  binary mask) and one ``grid_sample`` over exactly the crops ``Overlay`` plans for the same
+  draw. Planning, making the grids and blending would have to cost nothing to reach it;
 * ``speedup_vs_opencv_128_kornia_1thread``: the same with torch limited to one thread (on a
   shared CPU, intra-op threads wait on busy sibling cores);
 * ``fraction_of_step_128``: batched compositing time divided by one :class:`BlindTask`
@@ -34,9 +38,11 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from blindkit.allocator import retain_freed_memory
-from blindkit.data.overlay import Overlay
+from blindkit.data.overlay import Overlay, OverlayParams
+from blindkit.data.overlay_plan import affine_matrices, plan_crops
 from blindkit.models import VQVAE2
 from blindkit.precision import native_bf16
 from blindkit.tasks import BlindTask
@@ -91,7 +97,44 @@ def _opencv_composite(
     return out
 
 
-def _compositing(size: int, device: torch.device, repeats: int) -> tuple[float, float]:
+def _floor(
+    size: int,
+    p: OverlayParams,
+    rgb: torch.Tensor,
+    mask: torch.Tensor,
+    device: torch.device,
+    repeats: int,
+) -> float:
+    """Fresh outputs plus one ``grid_sample`` over the planned crops of draw ``p`` (seconds)."""
+    valid = p.index >= 0
+    zoom = p.scale[valid].double() * (size / CANVAS)
+    mats = affine_matrices(
+        zoom, p.angle[valid].double(), p.center[valid].double(), p.flip[valid], (CANVAS, CANVAS)
+    )
+    plan = plan_crops(mats, valid, (CANVAS, CANVAS), (size, size))
+    src = (torch.cat([rgb, mask], 1).float() / 255)[p.index[valid][plan.order]].to(device)
+    work = []
+    for s0, s1, sh, sw, _ in plan.groups:
+        c = plan.coeffs[s0:s1].float().unsqueeze(1).unsqueeze(1)
+        u = torch.arange(sw, dtype=torch.float32).view(1, 1, sw, 1)
+        v = torch.arange(sh, dtype=torch.float32).view(1, sh, 1, 1)
+        grid = torch.addcmul(torch.addcmul(c[..., 2], c[..., 1], v), c[..., 0], u)
+        work.append((src[s0:s1], grid.to(device)))
+    x = torch.rand(BATCH, 3, size, size).to(device)
+
+    def floor() -> None:
+        x.clone()
+        torch.zeros(BATCH, 1, size, size, device=device)
+        torch.zeros(BATCH, 1, size, size, device=device)
+        for s, g in work:
+            F.grid_sample(s, g, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+    return _median(floor, repeats, device)
+
+
+def _compositing(
+    size: int, device: torch.device, repeats: int, floor: bool = False
+) -> tuple[float, float, float | None]:
     g = torch.Generator().manual_seed(0)
     rgb, mask = _bank(g)
     x = torch.rand(BATCH, 3, size, size, generator=g)
@@ -117,7 +160,8 @@ def _compositing(size: int, device: torch.device, repeats: int) -> tuple[float, 
     rgba = torch.cat([rgb, mask], 1).permute(0, 2, 3, 1).numpy()
     cos = [np.ascontiguousarray(rgba[int(p.index[b, 0])]) for b in range(BATCH)]
     t_cv = _median(lambda: _opencv_composite(bgs, cos, params), repeats, torch.device("cpu"))
-    return t_kornia, t_cv
+    t_floor = _floor(size, p, rgb, mask, device, repeats) if floor else None
+    return t_kornia, t_cv, t_floor
 
 
 def _train_step(device: torch.device, steps: int, bf16: bool) -> float:
@@ -159,11 +203,12 @@ def main() -> None:
     retained = args.allocator == "retain" and retain_freed_memory()
     device = torch.device(args.device)
     cv2.setNumThreads(1)  # a DataLoader worker's view
-    k128, cv128 = _compositing(128, device, args.repeats)
-    k256, cv256 = _compositing(256, device, args.repeats)
+    k128, cv128, f128 = _compositing(128, device, args.repeats, floor=True)
+    k256, cv256, f256 = _compositing(256, device, args.repeats, floor=True)
+    assert f128 is not None and f256 is not None
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a shared box: one thread avoids waiting on a busy sibling core
-    k128_1, _ = _compositing(128, device, args.repeats)
+    k128_1, _, _ = _compositing(128, device, args.repeats)
     torch.set_num_threads(threads)
     step32 = _train_step(device, args.steps, bf16=False)
     bf16 = native_bf16("gpu" if device.type == "cuda" else "cpu")
@@ -173,6 +218,8 @@ def main() -> None:
             {
                 "speedup_vs_opencv_128": round(cv128 / k128, 3),
                 "speedup_vs_opencv_256": round(cv256 / k256, 3),
+                "bound_vs_opencv_128": round(cv128 / f128, 3),
+                "bound_vs_opencv_256": round(cv256 / f256, 3),
                 "fraction_of_step_128": round(k128 / step32, 4),
                 "fraction_of_step_128_bf16": round(k128 / step16, 4) if step16 else None,
                 "speedup_vs_opencv_128_kornia_1thread": round(cv128 / k128_1, 3),
@@ -183,6 +230,8 @@ def main() -> None:
                 "kornia_ms_128_1thread": round(k128_1 * 1e3, 2),
                 "opencv_ms_128": round(cv128 * 1e3, 2),
                 "opencv_ms_256": round(cv256 * 1e3, 2),
+                "floor_ms_128": round(f128 * 1e3, 2),
+                "floor_ms_256": round(f256 * 1e3, 2),
                 "step_ms_128_fp32": round(step32 * 1e3, 1),
                 "step_ms_128_bf16": round(step16 * 1e3, 1) if step16 else None,
                 "batch": BATCH,
