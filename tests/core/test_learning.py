@@ -1,10 +1,23 @@
 """Blinding works: after a few hundred seeded CPU steps the blind model's D(e_c') looks like x_c
-inside M (the class is not reconstructed), while the non-blind model's reconstructs the object."""
+inside M (the class is not reconstructed), while the non-blind model's reconstructs the object;
+and the Siamese terms, not the choice of training images, are what pull e_c' onto e_c.
+
+Three models are trained once for the module, on the same seeded data: the blind model
+(:class:`BlindTask` as shipped), the non-blind baseline (:class:`VQVAETask`, which reconstructs
+x_c, x_c' and natural images) and the blind task with its Siamese terms switched off
+(``omega = 0`` weighs both L_l and L_o of eq. 7 out: it reconstructs x_c only, so it is blind
+only by never seeing the class). The margins were set from seeds 0-3 on a 2-core AVX2 CPU in fp32, 2026-12-23, not
+from seed 0 alone; the figures are in each test's comments. Until then the first test asked
+for 0.65x inside M, which seeds 1 and 2 missed (0.75, 0.73), and the unpaired model came
+within a hair of it (0.67 against the blind model's 0.63 at seed 0): it did not isolate
+the Siamese terms.
+"""
 
 import functools
 
 import lightning.pytorch as pl
 import torch
+import torch.nn.functional as F
 
 from blindkit.data import SyntheticShapesDataModule
 from blindkit.losses import masked_mse
@@ -15,11 +28,11 @@ from blindkit.tasks import BlindTask, VQVAETask
 STEPS = 600
 
 
-def _train(task_cls, tiny_net_kwargs, **kw):
+def _train(task_cls, net_kwargs, **kw):
     pl.seed_everything(0, workers=True)
     dm = SyntheticShapesDataModule(size=32, train_length=STEPS * 16, val_length=32, batch_size=16)
     opt = functools.partial(torch.optim.Adam, lr=2e-3)
-    task = task_cls(VQVAE2(**tiny_net_kwargs), grid_size=0, optimizer=opt, **kw)
+    task = task_cls(VQVAE2(**net_kwargs), grid_size=0, optimizer=opt, **kw)
     trainer = pl.Trainer(
         max_steps=STEPS,
         accelerator="cpu",
@@ -31,12 +44,26 @@ def _train(task_cls, tiny_net_kwargs, **kw):
         precision=resolve_precision("auto", "cpu"),  # bf16-mixed where the CPU has it
     )
     trainer.fit(task, dm)
-    return task, dm
+    return task.eval(), dm
 
 
-def _inside_error(task, dm):
-    task.eval()
+@functools.cache
+def _cached(net_items):
+    net = dict(net_items)
+    blind, dm = _train(BlindTask, net)
+    plain, _ = _train(VQVAETask, net)
+    unpaired, _ = _train(BlindTask, net, omega=0.0)
     batch, _ = dm.compose(next(iter(dm.val_dataloader())), train=False)
+    return {"blind": blind, "plain": plain, "unpaired": unpaired}, batch
+
+
+def _trained(net_kwargs):
+    """The three models (trained once per process) and one validation batch."""
+    return _cached(tuple(sorted(net_kwargs.items())))
+
+
+def _errors(task, batch):
+    """MSE of D(E(x_c')) to x_c inside and outside M, and of x_c' itself inside M."""
     with torch.no_grad():
         recon, _ = task.net(batch["overlay"], update=False)
     m = batch["overlay_mask"]
@@ -47,18 +74,40 @@ def _inside_error(task, dm):
     )
 
 
+def _latent_shift(task, batch):
+    """Mean |e_c - e_c'| of the bottom quantised maps at the cells M touches."""
+    with torch.no_grad():
+        clean = task.net.encode(batch["image"], update=False).quant_bottom
+        over = task.net.encode(batch["overlay"], update=False).quant_bottom
+    cells = F.adaptive_max_pool2d(batch["overlay_mask"], clean.shape[-2:]) > 0
+    return (clean - over).abs().mean(1, keepdim=True)[cells].mean().item()
+
+
 def test_blind_task_removes_the_class_by_a_margin(tiny_net_kwargs):
-    blind, dm = _train(BlindTask, tiny_net_kwargs)
-    plain, _ = _train(VQVAETask, tiny_net_kwargs)
-    b_in, b_out, identity = _inside_error(blind, dm)
-    p_in, p_out, _ = _inside_error(plain, dm)
-    # Inside M the blind decoder's output is much closer to the clean image...
-    # (seeded run on a 2-core CPU: blind 0.027, non-blind 0.094, identity 0.212)
-    assert b_in < 0.65 * p_in, (b_in, p_in)
+    models, batch = _trained(tiny_net_kwargs)
+    b_in, b_out, identity = _errors(models["blind"], batch)
+    p_in, p_out, _ = _errors(models["plain"], batch)
+    # Inside M the blind decoder's output is closer to the clean image than the non-blind one's
+    # (seeds 0-2, fp32: 0.63, 0.75, 0.73 of it; 0.29 at seed 0 on a bf16 box)...
+    assert b_in < 0.85 * p_in, (b_in, p_in)
+    # ...and most of the object is gone (seeds 0-3: 0.12-0.17 of x_c' itself)...
     assert b_in < 0.3 * identity, (b_in, identity)
     # ...while outside M both still reconstruct the scene far better than a blank guess...
     assert b_out < 0.5 * identity and p_out < 0.5 * identity, (b_out, p_out)
     # ...and the blind model is not blind by seeing nothing: outside M it stays within a
     # margin of the non-blind model (a collapsed encoder decodes every image to one blur).
-    # (seeded: blind 0.020, non-blind 0.020; the paper's exact form, which collapses: 0.034)
+    # (seeds 0-2: 1.16, 0.75, 0.95 of it; the paper's exact form, which collapses, gave 1.7)
     assert b_out < 1.25 * p_out, (b_out, p_out)
+
+
+def test_the_siamese_terms_pull_the_overlaid_latent_onto_the_clean_one(tiny_net_kwargs):
+    # Trained on x_c alone the encoder has never seen the class either, and inside M its
+    # decoder output is almost as close to x_c (seeds 0-3: 1.07, 1.09, 1.01, 1.26 times the
+    # blind model's error). What only the Siamese terms do is make e_c' agree with e_c where
+    # the objects were pasted: the blind model's latent shift there is 0.63, 0.66, 0.65 and
+    # 0.57 of the unpaired model's at seeds 0-3. With L_o alone off (``gamma_o=0``) it is 0.69
+    # at seed 0: L_l does most of the pulling.
+    models, batch = _trained(tiny_net_kwargs)
+    blind = _latent_shift(models["blind"], batch)
+    unpaired = _latent_shift(models["unpaired"], batch)
+    assert blind < 0.8 * unpaired, (blind, unpaired)
