@@ -77,3 +77,15 @@ def pytest_approx(v):
     import pytest
 
     return pytest.approx(v, abs=1e-3)
+
+
+def test_rotation_angle_is_exact_at_zero_and_resolves_small_angles():
+    q = _random_quats().float()
+    # One rotation, either sign: exactly zero (acos of the dot gave up to ~0.04 degrees here).
+    assert float(quat_angle_deg(q, q).abs().max()) == 0.0
+    assert float(quat_angle_deg(q, -q).abs().max()) == 0.0
+    axis = torch.tensor([0.0, 0.0, 1.0])
+    for deg in (0.001, 0.01, 1.0, 90.0, 179.0):
+        r = quat_from_axis_angle(axis, torch.tensor(math.radians(deg)))
+        got = float(quat_angle_deg(quat_multiply(q, r), q).max())
+        assert abs(got - deg) < 1e-3 * max(deg, 1.0), (deg, got)

@@ -165,9 +165,17 @@ def quat_exp(w: Tensor) -> Tensor:
 
 
 def quat_angle_deg(a: Tensor, b: Tensor) -> Tensor:
-    """Angle in degrees of the rotation between ``a`` and ``b`` (sign of q ignored)."""
-    dot = (quat_normalize(a) * quat_normalize(b)).sum(-1).abs().clamp(max=1.0)
-    return torch.rad2deg(2 * torch.acos(dot))
+    """Angle in degrees of the rotation between ``a`` and ``b`` (sign of q ignored).
+
+    For unit quaternions at 4-D angle ``phi`` the rotation angle is ``2 phi``, and ``phi / 2``
+    is ``atan2(|a - b|, |a + b|)``. Unlike ``acos`` of the dot product, which cannot resolve
+    angles under about 0.04 degrees in float32 (``acos(1 - eps)`` is ``sqrt(2 eps)``), this is
+    exact at 0 and accurate everywhere.
+    """
+    a, b = quat_normalize(a), quat_normalize(b)
+    b = torch.where((a * b).sum(-1, keepdim=True) < 0, -b, b)  # q and -q are one rotation
+    half = torch.atan2((a - b).norm(dim=-1), (a + b).norm(dim=-1))
+    return torch.rad2deg(4 * half)
 
 
 def rot_z(angle: Tensor) -> Tensor:
