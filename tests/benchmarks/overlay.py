@@ -42,7 +42,7 @@ import torch.nn.functional as F
 
 from blindkit.allocator import retain_freed_memory
 from blindkit.data.overlay import Overlay, OverlayParams
-from blindkit.data.overlay_plan import affine_matrices, plan_crops
+from blindkit.data.overlay_plan import affine_matrices, crop_grid, plan_crops
 from blindkit.models import VQVAE2
 from blindkit.precision import native_bf16
 from blindkit.tasks import BlindTask
@@ -114,12 +114,9 @@ def _floor(
     plan = plan_crops(mats, valid, (CANVAS, CANVAS), (size, size))
     src = (torch.cat([rgb, mask], 1).float() / 255)[p.index[valid][plan.order]].to(device)
     work = []
+    coeffs = plan.coeffs.to(device, torch.float32)
     for s0, s1, sh, sw, _ in plan.groups:
-        c = plan.coeffs[s0:s1].float().unsqueeze(1).unsqueeze(1)
-        u = torch.arange(sw, dtype=torch.float32).view(1, 1, sw, 1)
-        v = torch.arange(sh, dtype=torch.float32).view(1, sh, 1, 1)
-        grid = torch.addcmul(torch.addcmul(c[..., 2], c[..., 1], v), c[..., 0], u)
-        work.append((src[s0:s1], grid.to(device)))
+        work.append((src[s0:s1], crop_grid(coeffs[s0:s1], sh, sw)))
     x = torch.rand(BATCH, 3, size, size).to(device)
 
     def floor() -> None:

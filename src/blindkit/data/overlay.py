@@ -43,7 +43,7 @@ from kornia.filters import gaussian_blur2d
 from torch import Tensor, nn
 
 from blindkit.data.overlay_blend import DevicePlan, GroupSpec, blend_crops, first_last
-from blindkit.data.overlay_plan import affine_matrices, mask_boxes, plan_crops
+from blindkit.data.overlay_plan import affine_matrices, crop_grid, mask_boxes, plan_crops
 
 __all__ = ["Overlay", "OverlayOutput", "OverlayParams", "affine_matrices", "mask_boxes"]
 
@@ -298,12 +298,8 @@ class Overlay(nn.Module):
         """
         out, _, _, rows_on, cols_on = canvases
         s0, s1, sh, sw, _ = group
-        dev, dt = out.device, out.dtype
-        # grid[..., k] = c0 u + c1 v + c2 for crop pixel (u, v): two broadcast multiply-adds.
-        c = plan.coeffs[s0:s1].unsqueeze(1).unsqueeze(1)  # (n, 1, 1, 2, 3)
-        u = torch.arange(sw, device=dev, dtype=dt).view(1, 1, sw, 1)
-        v = torch.arange(sh, device=dev, dtype=dt).view(1, sh, 1, 1)
-        grid = torch.addcmul(torch.addcmul(c[..., 2], c[..., 1], v), c[..., 0], u)
+        dt = out.dtype
+        grid = crop_grid(plan.coeffs[s0:s1], sh, sw)
         warped = F.grid_sample(
             src[s0:s1], grid, mode="bilinear", padding_mode="zeros", align_corners=True
         )

@@ -15,7 +15,14 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["GROUP_COST_PX", "CropPlan", "affine_matrices", "mask_boxes", "plan_crops"]
+__all__ = [
+    "GROUP_COST_PX",
+    "CropPlan",
+    "affine_matrices",
+    "crop_grid",
+    "mask_boxes",
+    "plan_crops",
+]
 
 
 # One more crop group costs about as much as warping and blending this many more crop pixels
@@ -133,6 +140,18 @@ def plan_crops(
     off = (lin @ (origin - m[:, :, 2:])).squeeze(2) - 1.0
     coeffs = torch.cat([lin, off.unsqueeze(2)], 2)
     return CropPlan(pick, ints, coeffs, groups)
+
+
+def crop_grid(coeffs: Tensor, height: int, width: int) -> Tensor:
+    """``(n, height, width, 2)`` ``grid_sample`` grids of crops from their ``(n, 2, 3)`` coefficients.
+
+    ``grid[..., k] = c_k0 u + c_k1 v + c_k2`` at crop pixel ``(u, v)`` (:attr:`CropPlan.coeffs`),
+    as two broadcast multiply-adds in the coefficients' dtype and device.
+    """
+    c = coeffs.unsqueeze(1).unsqueeze(1)  # (n, 1, 1, 2, 3)
+    u = torch.arange(width, device=coeffs.device, dtype=coeffs.dtype).view(1, 1, width, 1)
+    v = torch.arange(height, device=coeffs.device, dtype=coeffs.dtype).view(1, height, 1, 1)
+    return torch.addcmul(torch.addcmul(c[..., 2], c[..., 1], v), c[..., 0], u)
 
 
 def affine_matrices(
