@@ -222,6 +222,7 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
         found: list[str] = []
         listings: list[str] = []
         unchecked = False
+        names: dict[str, int] = {}
         for i, src_node in enumerate(sources):
             if not isinstance(src_node, Mapping) or "class_path" not in src_node:
                 continue
@@ -233,6 +234,7 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
                 continue
             if not isinstance(src, Source):
                 continue
+            names[src.name] = i  # unique: the datamodule's constructor refused duplicates
             problems = src.check(class_set, sample=SAMPLE_FILES)
             if problems:
                 more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
@@ -249,6 +251,14 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
                 found += list(
                     class_set.resolve(dict(enumerate(cats)), source=src.name, strict=False).values()
                 )
+        wanted = init_args.get("background_sources")
+        if isinstance(wanted, list) and not unchecked:
+            for j, name in enumerate(wanted):
+                if name not in names:
+                    raise RecipeError(
+                        f"{source}: {where}.init_args.background_sources[{j}]: no source is "
+                        f"named {name!r}; the sources are {', '.join(sorted(names))}"
+                    )
         if not listings or unchecked:
             continue  # a class may live in a source whose classes are only known at setup
         missing = class_set.missing(found)

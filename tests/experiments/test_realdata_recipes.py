@@ -18,11 +18,21 @@ DOCUMENTED = HeldOutSplit(fraction=0.25, seed=1)
 
 
 @pytest.mark.parametrize(
-    ("recipe", "cls"), [("coco_person_blind", "person"), ("coco_car_blind", "car")]
+    ("recipe", "cls"),
+    [
+        ("coco_person_blind", "person"),
+        ("coco_car_blind", "car"),
+        ("coco_all_person_blind", "person"),
+        ("coco_all_car_blind", "car"),
+    ],
 )
 def test_overlay_set_holds_only_held_out_images(
     coco128_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, recipe: str, cls: str
 ) -> None:
+    if "coco_all" in recipe:
+        for name in ("coco_mini", "coco_person1k"):
+            if not (coco128_root.parent / name / "annotations" / "instances.json").is_file():
+                pytest.skip(f"real-data tier: {coco128_root.parent / name} is absent")
     monkeypatch.chdir(REPO)  # the recipes' paths are relative to the repository root
     dm = datamodule_from_recipes([recipe])
     assert isinstance(dm, BlindDataModule) and dm.size == (64, 64)

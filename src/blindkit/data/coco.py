@@ -108,7 +108,19 @@ class CocoInstances(Source):
         min_visibility: smallest visible fraction of an object to cut out: the share of its
             mask not covered by any other annotated region of the image (any class, crowd
             included). COCO has no depth order, so overlaps count as occlusion.
-        name: label for messages; defaults to the annotation file's stem.
+        name: label for messages and for ``background_sources``; defaults to the annotation
+            file's stem (so give each source a name when two files share a stem, such as
+            ``instances.json``: the datamodule refuses two sources of one name).
+        complete: whether every object of every category in the listed images is annotated.
+            ``False`` (a set that annotates only some classes, or one object per photo, such
+            as ``coco_person1k``) means an image without an annotation of the class may still
+            show it, so the source yields **no background** (Z_c); its natural images and
+            cut-outs are used as usual.
+
+    Note:
+        ``min_area`` is in the source's own pixels, before any resizing: mixing sets stored at
+        640 px and at 320 px needs a threshold per source (a quarter for the half-size set)
+        for the same objects to pass.
     """
 
     def __init__(
@@ -118,8 +130,10 @@ class CocoInstances(Source):
         min_area: float = 256.0,
         min_visibility: float = 0.5,
         name: str | None = None,
+        complete: bool = True,
     ) -> None:
         super().__init__(name or Path(annotation_file).stem)
+        self.complete = bool(complete)
         if min_area < 0 or not 0.0 <= min_visibility <= 1.0:
             raise ValueError("min_area must be >= 0 and min_visibility in [0, 1]")
         self.annotation_file, self.image_dir = str(annotation_file), str(image_dir)
@@ -262,6 +276,8 @@ class CocoInstances(Source):
             errors,
         )
         builder.run(index)
+        if not self.complete:  # an unannotated image may still hold the class
+            index.backgrounds = []
         for _, exc in sorted(errors, key=lambda e: e[0]):
             bad.report(exc)
         self._store = builder.store

@@ -87,7 +87,11 @@ class BlindDataModule(pl.LightningDataModule):
         cutout_size: canvas side of the cut-out bank.
         max_cutouts: at most this many cut-outs (a seeded random subset) per split.
         background_sources: names of the sources whose Z_c serve as backgrounds; ``None``
-            uses every source's.
+            uses every source's. Source names must be unique (see each source's ``name``).
+        max_class_images: at most this many training images that hold the class (a seeded
+            subset, by image): only their natural images and cut-outs reach training. ``None``
+            keeps all; the held-out split is never subsetted. The data-size axis of a
+            learning curve.
         batch_size: backgrounds per batch.
         shuffle: shuffle the training backgrounds (an order seeded by ``(seed, epoch)``).
         num_workers: DataLoader workers.
@@ -126,6 +130,7 @@ class BlindDataModule(pl.LightningDataModule):
         cutout_size: int = 64,
         max_cutouts: int | None = 4096,
         background_sources: list[str] | None = None,
+        max_class_images: int | None = None,
         batch_size: int = 16,
         shuffle: bool = True,
         num_workers: int = 0,
@@ -151,12 +156,24 @@ class BlindDataModule(pl.LightningDataModule):
             raise ValueError("BlindDataModule needs at least one source")
         if natural_ratio < 0 or batch_size < 1:
             raise ValueError("natural_ratio must be >= 0 and batch_size >= 1")
+        if max_class_images is not None and max_class_images < 1:
+            raise ValueError(f"max_class_images must be >= 1 or None, got {max_class_images}")
+        seen: dict[str, int] = {}
+        for i, src in enumerate(sources):
+            if src.name in seen:
+                raise ValueError(
+                    f"sources[{seen[src.name]}] and sources[{i}] are both named {src.name!r} "
+                    "(a source is named after its file unless it is given one): give each "
+                    "source its own name"
+                )
+            seen[src.name] = i
         self.sources, self.class_set = list(sources), class_set
         self.overlay = overlay if overlay is not None else Overlay()
         self.size: tuple[int, int] = (int(size[0]), int(size[1]))
         self.resize, self.pad_value = resize, pad_value
         self.cutout_size, self.max_cutouts = cutout_size, max_cutouts
         self.background_sources = background_sources
+        self.max_class_images = max_class_images
         self.batch_size, self.num_workers, self.shuffle = batch_size, num_workers, shuffle
         self.pin_memory = pin_memory
         self.persistent_workers = persistent_workers and num_workers > 0
@@ -168,6 +185,7 @@ class BlindDataModule(pl.LightningDataModule):
         self.verify_images, self.val_size = verify_images, val_size
         self.seed, self.progress = seed, progress
         self.train_split, self.val_split = Split(), Split()
+        self.per_source: dict[str, dict[str, int]] = {}
         self.banks: dict[str, CutoutBank] = _Banks(self._build_bank)
         self._checked: dict[str, CheckedDataset] = {}
         self._train_objects: list[tuple[Source, ObjectRef]] = []
@@ -187,6 +205,7 @@ class BlindDataModule(pl.LightningDataModule):
                     f"background_sources names {wanted!r}; the sources are {', '.join(sorted(names))}"
                 )
         self.train_split, self.val_split = Split(), Split()
+        self.per_source: dict[str, dict[str, int]] = {}
         n_objects = 0
         found: list[str] = []
         known: dict[str, list[str]] = {}
@@ -203,6 +222,13 @@ class BlindDataModule(pl.LightningDataModule):
                 self._split_for(ref).naturals.append((src, ref))
             for obj in index.objects:
                 self._split_for(obj.image).objects.append((src, obj))
+        if self.max_class_images is not None:
+            self._subset_class_images(self.max_class_images)
+        for split_name, split in (("train", self.train_split), ("held-out", self.val_split)):
+            for kind in ("backgrounds", "naturals", "objects"):
+                for src, _ in getattr(split, kind):
+                    counts = self.per_source.setdefault(src.name, {})
+                    counts[f"{split_name} {kind}"] = counts.get(f"{split_name} {kind}", 0) + 1
         missing = self.class_set.missing(found)
         if missing:
             listing = "; ".join(f"{k}: {', '.join(v)}" for k, v in known.items()) or "(none)"
@@ -216,6 +242,20 @@ class BlindDataModule(pl.LightningDataModule):
                 f"{', '.join(s.name for s in self.sources)} (check the class names, min_area, "
                 "min_visibility)"
             )
+
+    def _subset_class_images(self, n: int) -> None:
+        """Keep the naturals and cut-outs of ``n`` training class images (seeded, by image)."""
+        tr = self.train_split
+        keys = sorted(
+            {(s.name, ref.key) for s, ref in tr.naturals}
+            | {(s.name, obj.image.key) for s, obj in tr.objects}
+        )
+        if len(keys) <= n:
+            return
+        g = torch.Generator().manual_seed(sample_seed(self.seed, "class-images", "train") % 2**31)
+        keep = {keys[i] for i in torch.randperm(len(keys), generator=g)[:n].tolist()}
+        tr.naturals = [(s, r) for s, r in tr.naturals if (s.name, r.key) in keep]
+        tr.objects = [(s, o) for s, o in tr.objects if (s.name, o.image.key) in keep]
 
     def _split_for(self, ref: ImageRef) -> Split:
         if self.held_out(ref.key):
@@ -443,8 +483,20 @@ class BlindDataModule(pl.LightningDataModule):
     def describe(self) -> str:
         """One paragraph on the splits, for logs and the preview command."""
         tr, va = self.train_split, self.val_split
-        return (
+        lines = [
             f"class set {self.class_set.name!r}: train {len(tr.backgrounds)} backgrounds (Z_c), "
             f"{len(tr.naturals)} natural (Z_c'), {len(tr.objects)} cut-outs; held-out "
             f"{len(va.backgrounds)} / {len(va.naturals)} / {len(va.objects)}"
-        )
+        ]
+        if len(self.sources) > 1:
+            for src in self.sources:
+                c = self.per_source.get(src.name, {})
+                used = self.background_sources is None or src.name in self.background_sources
+                bg = "" if used else " (not a background source)"
+                lines.append(
+                    f"  {src.name}: train {c.get('train backgrounds', 0)} / "
+                    f"{c.get('train naturals', 0)} / {c.get('train objects', 0)}; held-out "
+                    f"{c.get('held-out backgrounds', 0)} / {c.get('held-out naturals', 0)} / "
+                    f"{c.get('held-out objects', 0)}{bg}"
+                )
+        return "\n".join(lines)
