@@ -1,6 +1,7 @@
 import pytest
 import torch
 
+import blindkit.models.quantizer as qmod
 from blindkit.models import VectorQuantizerEMA
 
 
@@ -126,3 +127,108 @@ def test_stats_perplexity_and_usage():
     out = vq(z, update=False)
     assert out.perplexity.item() == pytest.approx(4.0, rel=1e-4)
     assert out.usage.item() == 1.0
+
+
+_CENTRES = torch.tensor([[5.0, 5.0], [-5.0, 5.0], [5.0, -5.0], [-5.0, -5.0]])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_kmeans_init_puts_a_code_on_each_separated_cluster(seed):
+    # Draws with replacement and no k-means++ seeding left a cluster without a code at
+    # seeds 0, 1 and 2 (a code 5.0 away from it).
+    torch.manual_seed(seed)
+    vq = VectorQuantizerEMA(num_codes=4, dim=2, init="kmeans", restart_dead=False).train()
+    pts = _CENTRES.repeat_interleave(64, 0) + 0.01 * torch.randn(256, 2)
+    vq(pts.t().reshape(1, 2, 16, 16))
+    assert torch.cdist(_CENTRES, vq.embedding).min(1).values.max() < 0.05
+
+
+def test_kmeans_pp_seeds_draw_without_replacement():
+    # As many distinct rows as codes and no Lloyd step: every row becomes exactly one code.
+    torch.manual_seed(0)
+    x = torch.randn(32, 3)
+    vq = VectorQuantizerEMA(
+        num_codes=32, dim=3, init="kmeans", kmeans_iters=0, decay=1 - 1e-6, restart_dead=False
+    ).train()
+    vq(x.t().reshape(1, 3, 4, 8))
+    gap = (vq.embedding[:, None] - x[None]).norm(dim=2)
+    assert sorted(gap.argmin(1).tolist()) == list(range(32))
+    assert gap.min(1).values.max() < 1e-4
+
+
+@pytest.mark.parametrize(
+    "rows",
+    [
+        torch.full((64, 4), 3.0),  # all identical
+        torch.zeros(64, 4),  # all identical at the origin: no scale to take the noise from
+        torch.randn(3, 4).repeat(20, 1),  # three distinct vectors
+        torch.randn(5, 4),  # fewer vectors than codes
+    ],
+    ids=["identical", "zeros", "three-distinct", "five-rows"],
+)
+@pytest.mark.parametrize("init", ["kmeans", "sample"])
+def test_init_with_fewer_distinct_vectors_than_codes_is_finite(rows, init):
+    torch.manual_seed(0)
+    vq = VectorQuantizerEMA(num_codes=16, dim=4, init=init).train()
+    z = rows.t().reshape(1, 4, 1, -1)
+    out = vq(z)
+    assert bool(vq.initialized)
+    for name, buf in vq.named_buffers():
+        assert torch.isfinite(buf.float()).all(), name
+    assert torch.isfinite(out.commitment) and torch.isfinite(out.perplexity)
+    # Every code starts on (or within the noise of) a vector of the batch.
+    assert torch.cdist(vq.embedding, rows).min(1).values.max() < 0.1
+    for _ in range(3):  # the EMA updates and restarts that follow stay finite too
+        vq(z)
+    assert torch.isfinite(vq.embedding).all()
+
+
+def test_kmeans_init_is_reproducible_from_the_global_seed():
+    x = torch.randn(2, 8, 16, 16, generator=torch.Generator().manual_seed(5))
+
+    def init(seed):
+        torch.manual_seed(seed)
+        vq = VectorQuantizerEMA(num_codes=64, dim=8, init="kmeans").train()
+        vq(x)
+        return vq.embedding.clone()
+
+    assert torch.equal(init(3), init(3))
+    assert not torch.equal(init(3), init(4))
+
+
+def test_kmeans_init_subsamples_a_large_batch(monkeypatch):
+    monkeypatch.setattr(qmod, "_KMEANS_MAX_ROWS", 100)
+    torch.manual_seed(0)
+    pts = _CENTRES.repeat_interleave(250, 0) + 0.01 * torch.randn(1000, 2)
+    vq = VectorQuantizerEMA(num_codes=4, dim=2, init="kmeans", restart_dead=False).train()
+    vq(pts.t().reshape(1, 2, 25, 40))
+    assert torch.cdist(_CENTRES, vq.embedding).min(1).values.max() < 0.05
+
+
+def test_quantizer_arithmetic_is_fp32_under_bf16_autocast():
+    # Offset inputs: a bf16 ``addmm`` of the distances (||e||^2 - 2 z.e) loses the small
+    # differences between codes, picks other codes and moves the EMA statistics.
+    z = torch.randn(4, 16, 8, 8, generator=torch.Generator().manual_seed(0)) + 4.0
+    torch.manual_seed(1)
+    ref = VectorQuantizerEMA(num_codes=64, dim=16, init="kmeans").train()
+    amp = VectorQuantizerEMA(num_codes=64, dim=16, init="kmeans").train()
+    amp.load_state_dict(ref.state_dict())
+    for step in range(4):  # the k-means init, then EMA updates and dead-code restarts
+        zs = z + 0.05 * step
+        torch.manual_seed(10 + step)
+        out_ref = ref(zs)
+        torch.manual_seed(10 + step)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            out_amp = amp(zs)
+        assert torch.equal(out_amp.indices, out_ref.indices), step
+        assert torch.equal(out_amp.quantized, out_ref.quantized), step
+        assert torch.equal(out_amp.commitment, out_ref.commitment), step
+        for (name, a), b in zip(amp.named_buffers(), ref.buffers(), strict=True):
+            assert a.dtype == b.dtype and torch.equal(a, b), (step, name)
+    assert amp.embedding.dtype == amp.cluster_size.dtype == amp.embed_sum.dtype == torch.float32
+    # The public search called directly under autocast (outside forward) is fp32 too.
+    flat = z.permute(0, 2, 3, 1).reshape(-1, 16)
+    expected = ref.nearest(flat)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert torch.equal(ref.nearest(flat), expected)
+        assert torch.equal(ref.nearest(flat.bfloat16()), ref.nearest(flat.bfloat16().float()))

@@ -8,6 +8,7 @@ dense ``N x K`` one-hot.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Literal, NamedTuple
 
 import torch
@@ -40,10 +41,83 @@ class QuantizerOutput(NamedTuple):
 
 # Distances held at once by the nearest-code search (elements, 8 MiB in fp32).
 _SEARCH_CHUNK = 1 << 21
+# Rows the k-means initialisation works on; a larger first batch is subsampled, without
+# replacement, to this many.
+_KMEANS_MAX_ROWS = 20_000
+# Noise, relative to the spread of the data, that separates the codes seeded on duplicate
+# rows when the first batch holds fewer distinct vectors than codes.
+_DUPLICATE_JITTER = 1e-3
 
 
 def _world_size() -> int:
     return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
+
+
+def _rank() -> int:
+    return dist.get_rank() if dist.is_available() and dist.is_initialized() else 0
+
+
+def _nearest_rows(flat: Tensor, codes: Tensor) -> Tensor:
+    """Index of the nearest row of ``codes`` (``(K, D)``) for each row of ``flat`` (``(N, D)``).
+
+    The ``(N, K)`` distances are formed ``_SEARCH_CHUNK`` elements at a time.
+    """
+    e_sq = (codes * codes).sum(1)  # ||z||^2 is constant per row and does not change the argmin
+    rows = max(1, _SEARCH_CHUNK // codes.shape[0])
+    if flat.shape[0] <= rows:
+        return torch.addmm(e_sq, flat, codes.t(), alpha=-2.0).min(1).indices
+    out = torch.empty(flat.shape[0], dtype=torch.long, device=flat.device)
+    for start in range(0, flat.shape[0], rows):
+        part = flat[start : start + rows]
+        # min() measured faster than argmin() on CPU
+        out[start : start + rows] = torch.addmm(e_sq, part, codes.t(), alpha=-2.0).min(1).indices
+    return out
+
+
+def _kmeans_pp_seeds(x: Tensor, k: int, gen: torch.Generator) -> Tensor:
+    """k-means++ seeding (Arthur and Vassilvitskii 2007): ``k`` rows of ``x`` (``(N, D)``).
+
+    The first row is drawn uniformly, each next one with probability proportional to its
+    squared distance to the nearest row drawn so far (D^2 sampling). Drawn rows, and rows equal
+    to them, are at distance 0, so no row is drawn twice. When no row is left at a positive
+    distance (``x`` holds fewer than ``k`` distinct rows), the remaining codes are undrawn rows,
+    uniformly (any rows once all are drawn), plus noise of ``_DUPLICATE_JITTER`` times the
+    spread of ``x``; the dead-code restarts move them later. Each draw is an exponential race
+    (the argmin of ``Exp(1) / D^2``), so the loop never waits on the device.
+
+    Args:
+        x: ``(N, D)`` fp32 rows, ``N >= 1``.
+        k: number of seeds.
+        gen: the generator of every random draw, on ``x``'s device.
+
+    Returns:
+        ``(k, D)`` seeds, finite for finite ``x``.
+    """
+    n = x.shape[0]
+    best = torch.ones(n, dtype=x.dtype, device=x.device)  # uniform weights for the first draw
+    taken = torch.zeros(n, dtype=x.dtype, device=x.device)
+    picks = torch.empty(k, dtype=torch.long, device=x.device)
+    spare = torch.empty(k, dtype=torch.bool, device=x.device)
+    for j in range(k):
+        race = torch.empty(n, dtype=x.dtype, device=x.device).exponential_(generator=gen)
+        # P(argmin race_i / w_i = i) = w_i / sum(w): D^2 sampling; w = 0 never wins.
+        key = torch.where(best > 0, race / best, math.inf)
+        low, pick = key.min(0)
+        # The fallback: 1 - exp(-race) is uniform on [0, 1), so an undrawn row wins uniformly.
+        fallback = (taken - torch.expm1(-race)).argmin()
+        none_left = torch.isinf(low)
+        pick = torch.where(none_left, fallback, pick)
+        picks[j] = pick
+        spare[j] = none_left
+        dist_sq = (x - x.index_select(0, pick.view(1))).pow(2).sum(1)
+        best = dist_sq if j == 0 else torch.minimum(best, dist_sq)
+        taken.index_fill_(0, pick.view(1), 1.0)
+    seeds = x.index_select(0, picks)
+    spread = (x - x.mean(0)).pow(2).mean().sqrt()
+    scale = torch.where(spread > 0, spread, x.pow(2).mean().sqrt())
+    scale = torch.where(scale > 0, scale, torch.ones_like(scale))
+    noise = torch.randn(seeds.shape, dtype=x.dtype, device=x.device, generator=gen)
+    return seeds + noise * (_DUPLICATE_JITTER * scale) * spare.unsqueeze(1).to(x.dtype)
 
 
 class VectorQuantizerEMA(nn.Module):
@@ -55,9 +129,9 @@ class VectorQuantizerEMA(nn.Module):
         decay: EMA decay of cluster sizes and sums.
         eps: Laplace smoothing of cluster sizes.
         beta: commitment weight of eq. (1).
-        init: ``"kmeans"`` (a few Lloyd steps on the first training batch), ``"sample"``
-            (random encoder outputs of the first batch) or ``"random"`` (no data-dependent
-            initialisation).
+        init: ``"kmeans"`` (k-means on the first training batch: k-means++ seeds, then
+            ``kmeans_iters`` Lloyd steps), ``"sample"`` (distinct random encoder outputs of
+            the first batch) or ``"random"`` (no data-dependent initialisation).
         kmeans_iters: Lloyd iterations of the k-means initialisation.
         dead_code_threshold: a code whose EMA cluster size (an EMA of how many vectors pick
             it per batch) falls below this is dead; dead codes are restarted from current
@@ -66,10 +140,18 @@ class VectorQuantizerEMA(nn.Module):
             where 1e-3 let it collapse for hundreds of steps.
         restart_dead: restart dead codes during EMA updates.
 
-    The codebook is held in fp32 and the search runs in fp32 with autocast disabled, so
-    ``bf16-mixed`` training does not corrupt the statistics. Under DDP the per-batch counts
-    and sums are all-reduced, and initialisation and restarts are broadcast from rank 0, so
-    every rank holds the same codebook.
+    The k-means initialisation works on at most ``_KMEANS_MAX_ROWS`` vectors of the first
+    batch (a random subset, drawn without replacement, of a larger one). Its seeds come from
+    k-means++ (D^2 sampling without replacement), so well-separated clusters each get a code;
+    when the batch holds fewer distinct vectors than codes, the codes left over are copies of
+    its vectors plus a little noise, and the dead-code restarts move them later. Every random
+    draw of the initialisation comes from a ``torch.Generator`` seeded by one draw from torch's
+    global CPU generator, so ``torch.manual_seed`` (``seed_everything``) makes it reproducible.
+
+    The codebook is held in fp32 and the search, the initialisation and the EMA statistics run
+    in fp32 with autocast disabled, so ``bf16-mixed`` training does not corrupt them. Under DDP
+    the per-batch counts and sums are all-reduced, and initialisation (computed on rank 0) and
+    restarts are broadcast from rank 0, so every rank holds the same codebook.
     """
 
     embedding: Tensor
@@ -171,19 +253,12 @@ class VectorQuantizerEMA(nn.Module):
 
         The ``(N, K)`` distances are formed ``_SEARCH_CHUNK`` elements at a time: a whole
         matrix (67 MB for a Siamese batch of 32 at 128 px) is a fresh allocation every step,
-        whose page faults and cache misses made the search grow faster than ``N``.
+        whose page faults and cache misses made the search grow faster than ``N``. They are
+        computed in fp32 with autocast disabled, also when called under ``torch.autocast``
+        (where ``addmm`` would otherwise run in bf16 and pick other codes).
         """
-        e = self.embedding
-        e_sq = (e * e).sum(1)  # ||z||^2 is constant per row and does not change the argmin
-        rows = max(1, _SEARCH_CHUNK // self.num_codes)
-        if flat.shape[0] <= rows:
-            return torch.addmm(e_sq, flat, e.t(), alpha=-2.0).min(1).indices
-        out = torch.empty(flat.shape[0], dtype=torch.long, device=flat.device)
-        for start in range(0, flat.shape[0], rows):
-            part = flat[start : start + rows]
-            # min() measured faster than argmin() on CPU
-            out[start : start + rows] = torch.addmm(e_sq, part, e.t(), alpha=-2.0).min(1).indices
-        return out
+        with torch.autocast(device_type=flat.device.type, enabled=False):
+            return _nearest_rows(flat.float(), self.embedding)
 
     def lookup(self, indices: Tensor) -> Tensor:
         """Codebook vectors for ``(B, H, W)`` indices, as ``(B, D, H, W)``."""
@@ -252,25 +327,51 @@ class VectorQuantizerEMA(nn.Module):
 
     @torch.no_grad()
     def _data_init(self, flat: Tensor) -> None:
-        if flat.shape[0] == 0:
-            return
-        if self.init == "sample" or self.init == "kmeans":
-            pick = torch.randint(0, flat.shape[0], (self.num_codes,), device=flat.device)
-            embed = flat[pick].clone()
-            if self.init == "kmeans":
-                sample = flat[torch.randperm(flat.shape[0], device=flat.device)[:20_000]]
-                for _ in range(self.kmeans_iters):
-                    idx = torch.addmm((embed * embed).sum(1), sample, embed.t(), alpha=-2.0).argmin(
-                        1
-                    )
-                    cnt = torch.bincount(idx, minlength=self.num_codes).to(flat.dtype)
-                    sums = torch.zeros_like(embed).index_add_(0, idx, sample)
-                    used = cnt > 0
-                    embed[used] = sums[used] / cnt[used].unsqueeze(1)
-            if _world_size() > 1:
+        """Initialise the codebook from ``flat`` (``(N, D)`` fp32) on rank 0; broadcast it.
+
+        With no rows on rank 0 nothing happens on any rank, and the next training batch tries
+        again. Every rank makes the same single draw from the global CPU generator.
+        """
+        if self.init in ("sample", "kmeans"):
+            world = _world_size()
+            rows = flat.shape[0]
+            if world > 1:  # rank 0's rows decide, so that all ranks join the same broadcasts
+                count = torch.tensor([rows], device=self.embedding.device)
+                dist.broadcast(count, 0)
+                rows = int(count.item())
+            if rows == 0:
+                return
+            seed = int(torch.randint(0, 2**62, (1,)).item())
+            if _rank() == 0:
+                gen = torch.Generator(device=flat.device).manual_seed(seed)
+                embed = self._init_codes(flat.float(), gen)
+            else:
+                embed = torch.empty_like(self.embedding)
+            if world > 1:
                 dist.broadcast(embed, 0)
             self.embedding.copy_(embed)
             self.embed_sum.copy_(embed)
             self.cluster_size.fill_(1.0)
         self.initialized.fill_(True)
         self._init_cache = True
+
+    def _init_codes(self, flat: Tensor, gen: torch.Generator) -> Tensor:
+        """``(K, D)`` initial codes from ``flat`` (``(N, D)``, ``N >= 1``) for ``self.init``."""
+        n, k = flat.shape[0], self.num_codes
+        if self.init == "sample":  # distinct rows while there are enough of them
+            if n >= k:
+                pick = torch.randperm(n, generator=gen, device=flat.device)[:k]
+            else:
+                pick = torch.randint(0, n, (k,), generator=gen, device=flat.device)
+            return flat[pick].clone()
+        if n > _KMEANS_MAX_ROWS:
+            keep = torch.randperm(n, generator=gen, device=flat.device)[:_KMEANS_MAX_ROWS]
+            flat = flat[keep]
+        embed = _kmeans_pp_seeds(flat, k, gen)
+        for _ in range(self.kmeans_iters):  # Lloyd; a code left without rows stays put
+            idx = _nearest_rows(flat, embed)
+            cnt = torch.bincount(idx, minlength=k).to(flat.dtype)
+            sums = torch.zeros_like(embed).index_add_(0, idx, flat)
+            mean = sums / cnt.clamp_min(1.0).unsqueeze(1)
+            embed = torch.where((cnt > 0).unsqueeze(1), mean, embed)
+        return embed
