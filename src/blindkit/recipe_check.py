@@ -222,7 +222,8 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
         found: list[str] = []
         listings: list[str] = []
         unchecked = False
-        names: dict[str, int] = {}
+        src_names: dict[str, int] = {}
+        unbuilt = False
         for i, src_node in enumerate(sources):
             if not isinstance(src_node, Mapping) or "class_path" not in src_node:
                 continue
@@ -230,11 +231,11 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
             try:
                 src = _build(src_node, key, source)
             except RecipeError:  # types were parsed above; what cannot be built here is left
-                unchecked = True  # to setup (e.g. a plugin's argument that needs its runtime)
+                unchecked = unbuilt = True  # to setup (e.g. a plugin argument needing its runtime)
                 continue
             if not isinstance(src, Source):
                 continue
-            names[src.name] = i  # unique: the datamodule's constructor refused duplicates
+            src_names[src.name] = i  # unique: the datamodule's constructor refused duplicates
             problems = src.check(class_set, sample=SAMPLE_FILES)
             if problems:
                 more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
@@ -252,12 +253,12 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
                     class_set.resolve(dict(enumerate(cats)), source=src.name, strict=False).values()
                 )
         wanted = init_args.get("background_sources")
-        if isinstance(wanted, list) and not unchecked:
+        if isinstance(wanted, list) and not unbuilt:
             for j, name in enumerate(wanted):
-                if name not in names:
+                if name not in src_names:
                     raise RecipeError(
                         f"{source}: {where}.init_args.background_sources[{j}]: no source is "
-                        f"named {name!r}; the sources are {', '.join(sorted(names))}"
+                        f"named {name!r}; the sources are {', '.join(sorted(src_names))}"
                     )
         if not listings or unchecked:
             continue  # a class may live in a source whose classes are only known at setup

@@ -205,7 +205,7 @@ class BlindDataModule(pl.LightningDataModule):
                     f"background_sources names {wanted!r}; the sources are {', '.join(sorted(names))}"
                 )
         self.train_split, self.val_split = Split(), Split()
-        self.per_source: dict[str, dict[str, int]] = {}
+        self.per_source = {}
         n_objects = 0
         found: list[str] = []
         known: dict[str, list[str]] = {}
