@@ -3,6 +3,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -135,10 +136,14 @@ def test_no_reference_without_a_baseline_or_when_asked(
         progress=False,
         reference=False,
         max_images=2,
+        spatial_probe=False,
     )
     for m in (alone, off):
         assert "telea_vqvae" not in m["methods"]
         assert all("telea_vqvae" not in c["leakage"] for c in m["classes"].values())
+    for c in off["classes"].values():  # asked not to: recorded as not run
+        assert c["leakage"]["model"]["spatial_probe"]["accuracy"] is None
+        assert "not run" in c["leakage"]["model"]["spatial_probe"]["note"]
 
 
 def test_baseline_rows_behave(evaluated: tuple[dict[str, Any], Path]) -> None:
@@ -154,6 +159,9 @@ def test_baseline_rows_behave(evaluated: tuple[dict[str, Any], Path]) -> None:
         for key in ("model", "vqvae_baseline"):
             probe = c["leakage"][key]["probe"]
             assert probe["n_test"] == 6 and probe["n_train"] == 6  # 6 pairs: 3 held out
+            spatial = c["leakage"][key]["spatial_probe"]  # on the same held-out pairs
+            assert spatial["n_test"] == 6 and spatial["n_train"] == 6
+            assert spatial["features"] == "spatial" and spatial["accuracy"] is not None
 
 
 def test_report_and_grids(evaluated: tuple[dict[str, Any], Path]) -> None:
@@ -162,6 +170,7 @@ def test_report_and_grids(evaluated: tuple[dict[str, Any], Path]) -> None:
     assert "| Class | Approach | L1 ↓ | MSE ↓ | PSNR (dB) ↑ |" in report
     assert "OpenCV Telea *(Mask)*" in report and "**Model *(No Mask)*" in report
     assert "Linear probe" in report and "Codebook health" in report
+    assert "| box | Model | linear |" in report and "| box | Model | spatial |" in report
     for cls in ("box", "disc"):
         assert f"grid_{cls}.png" in report
         img = cv2.imread(str(out / f"grid_{cls}.png"))
@@ -188,6 +197,10 @@ def test_schema_validator_rejects_what_it_should(evaluated: tuple[dict[str, Any]
     broken = copy.deepcopy(metrics)
     broken["classes"]["box"]["leakage"]["model"]["probe"]["accuracy"] = 1.5
     with pytest.raises(SchemaError, match="above the maximum"):
+        validate(broken)
+    broken = copy.deepcopy(metrics)
+    broken["classes"]["box"]["leakage"]["model"]["spatial_probe"]["features"] = "mean-max"
+    with pytest.raises(SchemaError, match=r"spatial_probe\.features: expected 'spatial'"):
         validate(broken)
     broken = copy.deepcopy(metrics)
     broken["classes"]["box"]["images"]["model"]["whole"]["mse"] = float("nan")
@@ -222,7 +235,9 @@ def test_evaluate_cli_on_a_recipe(
         ]
     )
     assert rc == 0
-    assert "PSNR inside M" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "PSNR inside M" in printed
+    assert re.search(r"probe accuracy: linear [\d.]+% \(95% CI [\d.]+-[\d.]+%\), spatial ", printed)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     validate(metrics)
     assert metrics["data"]["source"] == "recipe" and metrics["data"]["n_images"] == 6

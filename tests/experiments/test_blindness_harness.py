@@ -37,6 +37,11 @@ def test_trains_scores_and_writes_every_row(run) -> None:
         for key in ("psnr_inside", "psnr_outside", "telea_inside", "nonblind_outside"):
             assert isinstance(r[key], float), (key, r)
         assert 0.0 <= r["probe"] <= 1.0 and r["probe_n_test"] > 0
+        # the spatial probe, on the same held-out pairs, for the blind and non-blind models
+        assert 0.0 <= r["spatial_probe"] <= 1.0 and r["spatial_probe_n_test"] == r["probe_n_test"]
+        lo, hi = r["spatial_probe_ci"]
+        assert lo <= r["spatial_probe"] <= hi and 0.0 <= r["nonblind_spatial_probe"] <= 1.0
+        assert 0.0 <= r["reference_spatial_probe"] <= 1.0
         assert r["shift_ratio"] is not None and r["shift_ratio"] >= 0
         # the reference: the non-blind model of the same seed fed Telea's inpainting
         assert isinstance(r["reference_inside"], float) and r["reference_shift_ratio"] >= 0
@@ -44,7 +49,10 @@ def test_trains_scores_and_writes_every_row(run) -> None:
     assert agg[("pasted", "paper")]["n_seeds"] == 2
     md = (out / "results.md").read_text()
     assert md.startswith("# Blindness ablation") and "| carpark | pasted | `shipped` |" in md
-    assert "Telea→non-blind in M" in md
+    assert "Telea→non-blind in M" in md and "spatial probe % (non-blind; Telea→non-blind)" in md
+    table = [ln for ln in md.splitlines() if ln.startswith("|")]
+    assert len({ln.count("|") for ln in table}) == 1  # header, delimiter and rows agree
+    assert agg[("pasted", "paper")]["spatial_probe_ci_halfwidth"] > 0
     assert (out / "carpark_pasted.png").is_file() and (out / "carpark_rendered.png").is_file()
 
 

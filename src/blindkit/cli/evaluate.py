@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from blindkit.cli.messages import report
 from blindkit.cli.options import (
@@ -27,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluate",
         "Score a checkpoint against mask-given inpainting on a fixed overlay set (the "
         "paper's Table IV protocol: L1/MSE/PSNR inside M), with latent leakage, a linear "
-        "probe and codebook health. Writes OUT/metrics.json, OUT/report.md and "
+        "and a spatial probe and codebook health. Writes OUT/metrics.json, OUT/report.md and "
         "OUT/grid_<class>.png.",
     )
     p.add_argument("--ckpt", required=True, help="checkpoint to evaluate (BlindTask or VQVAETask)")
@@ -47,7 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="mean-max",
         help="latent features of the linear probe (mean-max)",
     )
-    p.add_argument("--probe-seed", type=int, default=0, help="seed of the probe's split (0)")
+    p.add_argument("--probe-seed", type=int, default=0, help="seed of the probes' split (0)")
+    p.add_argument(
+        "--no-spatial-probe",
+        action="store_true",
+        help="do not train the spatial probe (a small convolutional classifier of the whole "
+        "latents, which are kept in memory for it)",
+    )
     p.add_argument(
         "--inpaint-radius", type=float_above(0), default=3.0, help="OpenCV radius in px (3)"
     )
@@ -71,6 +78,16 @@ OUTPUTS = ("metrics.json", "report.md", "grid_*.png")
 
 def _db(value: float | None) -> str:
     return "n/a (no non-empty mask)" if value is None else f"{value:.2f} dB"
+
+
+def _probe(p: dict[str, Any] | None) -> str:
+    """A probe's held-out accuracy and its interval, or ``n/a``."""
+    if p is None or p["accuracy"] is None:
+        return "n/a"
+    return (
+        f"{100 * p['accuracy']:.1f}% ({100 * p['confidence']:.0f}% CI "
+        f"{100 * p['ci_low']:.1f}-{100 * p['ci_high']:.1f}%)"
+    )
 
 
 def main(argv: Sequence[str]) -> int:
@@ -108,6 +125,7 @@ def main(argv: Sequence[str]) -> int:
             grid_images=args.grid_images,
             progress=not args.no_progress,
             reference=not args.no_reference,
+            spatial_probe=not args.no_spatial_probe,
         )
     except BlindkitError as exc:  # checkpoints, data, evaluation: one line
         return report("blindkit evaluate", exc)
@@ -115,11 +133,11 @@ def main(argv: Sequence[str]) -> int:
         return report("blindkit evaluate", f"cannot write {args.out}: {exc}", exc)
     for name, c in metrics["classes"].items():
         s = c["summary"]
-        probe = c["leakage"]["model"]["probe"]
-        acc = "n/a" if probe["accuracy"] is None else f"{100 * probe['accuracy']:.1f}%"
+        leak = c["leakage"]["model"]
         print(
             f"{name}: PSNR inside M, model (no mask) {_db(s['psnr_inside_model'])} vs "
-            f"Telea (mask) {_db(s['psnr_inside_telea'])}; probe accuracy {acc}"
+            f"Telea (mask) {_db(s['psnr_inside_telea'])}; probe accuracy: linear "
+            f"{_probe(leak['probe'])}, spatial {_probe(leak.get('spatial_probe'))}"
         )
         if "telea_vqvae" in c["leakage"]:
             ref = c["images"]["telea_vqvae"]["inside"]["psnr"]

@@ -8,7 +8,7 @@ memory of floats) and moved to the device once; the overlay converts only the ob
 from __future__ import annotations
 
 import random
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,7 +20,7 @@ from torch import Tensor
 from blindkit.data.errors import DataError, EmptySplitError
 from blindkit.data.source import BadSampleLog, ObjectRef, Source
 
-__all__ = ["CutoutBank", "fit_canvas", "progress_bar"]
+__all__ = ["CutoutBank", "LazyBanks", "fit_canvas", "progress_bar"]
 
 
 def fit_canvas(rgb: Tensor, mask: Tensor, size: int) -> tuple[Tensor, Tensor]:
@@ -149,3 +149,15 @@ def progress_bar(total: int, desc: str, enabled: bool) -> Any:
     from tqdm.auto import tqdm
 
     return tqdm(total=total, desc=desc, leave=False)
+
+
+class LazyBanks(dict[str, CutoutBank]):
+    """Cut-out banks by split (``train``, ``val``), each built by ``build`` on first access."""
+
+    def __init__(self, build: Callable[[str], CutoutBank]) -> None:
+        super().__init__()
+        self._build = build
+
+    def __missing__(self, split: str) -> CutoutBank:
+        bank = self[split] = self._build(split)
+        return bank

@@ -18,7 +18,6 @@ restores the check of every image (and the banks) at setup.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
 from typing import Any, Literal, cast
 
 import lightning.pytorch as pl
@@ -29,7 +28,7 @@ from torch.utils.data import DataLoader
 from blindkit.batch import BlindBatch
 from blindkit.data.augment import TrainAugmentation
 from blindkit.data.class_sets import ClassSet
-from blindkit.data.cutouts import CutoutBank, progress_bar
+from blindkit.data.cutouts import CutoutBank, LazyBanks, progress_bar
 from blindkit.data.datasets import BackgroundDataset, NaturalCollate, NaturalDataset, ResizeMode
 from blindkit.data.errors import ClassSetError, DataError, EmptySplitError
 from blindkit.data.lazy import BAD_SAMPLES, CheckedDataset, ReportingCollate
@@ -43,32 +42,16 @@ from blindkit.data.source import (
     OnBadSample,
     Source,
 )
+from blindkit.data.splits import (
+    Pair,
+    Split,
+    check_unique_names,
+    count_per_source,
+    describe_splits,
+)
 from blindkit.registry import register
 
 __all__ = ["BlindDataModule", "Split"]
-
-Pair = tuple[Source, ImageRef]
-
-
-class Split:
-    """The images and objects of one split (train or held-out)."""
-
-    def __init__(self) -> None:
-        self.backgrounds: list[Pair] = []
-        self.naturals: list[Pair] = []
-        self.objects: list[tuple[Source, ObjectRef]] = []
-
-
-class _Banks(dict[str, CutoutBank]):
-    """The cut-out banks by split, each built on first access."""
-
-    def __init__(self, build: Callable[[str], CutoutBank]) -> None:
-        super().__init__()
-        self._build = build
-
-    def __missing__(self, split: str) -> CutoutBank:
-        bank = self[split] = self._build(split)
-        return bank
 
 
 @register("datamodule", "blind-pairs")
@@ -158,15 +141,7 @@ class BlindDataModule(pl.LightningDataModule):
             raise ValueError("natural_ratio must be >= 0 and batch_size >= 1")
         if max_class_images is not None and max_class_images < 1:
             raise ValueError(f"max_class_images must be >= 1 or None, got {max_class_images}")
-        seen: dict[str, int] = {}
-        for i, src in enumerate(sources):
-            if src.name in seen:
-                raise ValueError(
-                    f"sources[{seen[src.name]}] and sources[{i}] are both named {src.name!r} "
-                    "(a source is named after its file unless it is given one): give each "
-                    "source its own name"
-                )
-            seen[src.name] = i
+        check_unique_names(sources)
         self.sources, self.class_set = list(sources), class_set
         self.overlay = overlay if overlay is not None else Overlay()
         self.size: tuple[int, int] = (int(size[0]), int(size[1]))
@@ -185,8 +160,8 @@ class BlindDataModule(pl.LightningDataModule):
         self.verify_images, self.val_size = verify_images, val_size
         self.seed, self.progress = seed, progress
         self.train_split, self.val_split = Split(), Split()
-        self.per_source: dict[str, dict[str, int]] = {}
-        self.banks: dict[str, CutoutBank] = _Banks(self._build_bank)
+        self.per_source: dict[str, dict[str, int]] = {}  # set by scan()
+        self.banks: dict[str, CutoutBank] = LazyBanks(self._build_bank)
         self._checked: dict[str, CheckedDataset] = {}
         self._train_objects: list[tuple[Source, ObjectRef]] = []
         self._reported: set[tuple[str, int]] = set()
@@ -205,7 +180,6 @@ class BlindDataModule(pl.LightningDataModule):
                     f"background_sources names {wanted!r}; the sources are {', '.join(sorted(names))}"
                 )
         self.train_split, self.val_split = Split(), Split()
-        self.per_source = {}
         n_objects = 0
         found: list[str] = []
         known: dict[str, list[str]] = {}
@@ -223,12 +197,9 @@ class BlindDataModule(pl.LightningDataModule):
             for obj in index.objects:
                 self._split_for(obj.image).objects.append((src, obj))
         if self.max_class_images is not None:
-            self._subset_class_images(self.max_class_images)
-        for split_name, split in (("train", self.train_split), ("held-out", self.val_split)):
-            for kind in ("backgrounds", "naturals", "objects"):
-                for src, _ in getattr(split, kind):
-                    counts = self.per_source.setdefault(src.name, {})
-                    counts[f"{split_name} {kind}"] = counts.get(f"{split_name} {kind}", 0) + 1
+            seed = sample_seed(self.seed, "class-images", "train") % 2**31
+            self.train_split.keep_class_images(self.max_class_images, seed)
+        self.per_source = count_per_source(self.train_split, self.val_split)
         missing = self.class_set.missing(found)
         if missing:
             listing = "; ".join(f"{k}: {', '.join(v)}" for k, v in known.items()) or "(none)"
@@ -242,20 +213,6 @@ class BlindDataModule(pl.LightningDataModule):
                 f"{', '.join(s.name for s in self.sources)} (check the class names, min_area, "
                 "min_visibility)"
             )
-
-    def _subset_class_images(self, n: int) -> None:
-        """Keep the naturals and cut-outs of ``n`` training class images (seeded, by image)."""
-        tr = self.train_split
-        keys = sorted(
-            {(s.name, ref.key) for s, ref in tr.naturals}
-            | {(s.name, obj.image.key) for s, obj in tr.objects}
-        )
-        if len(keys) <= n:
-            return
-        g = torch.Generator().manual_seed(sample_seed(self.seed, "class-images", "train") % 2**31)
-        keep = {keys[i] for i in torch.randperm(len(keys), generator=g)[:n].tolist()}
-        tr.naturals = [(s, r) for s, r in tr.naturals if (s.name, r.key) in keep]
-        tr.objects = [(s, o) for s, o in tr.objects if (s.name, o.image.key) in keep]
 
     def _split_for(self, ref: ImageRef) -> Split:
         if self.held_out(ref.key):
@@ -304,7 +261,7 @@ class BlindDataModule(pl.LightningDataModule):
                 "the held-out split has no cut-outs; validation pastes training cut-outs",
                 stacklevel=2,
             )
-        self.banks = _Banks(self._build_bank)
+        self.banks = LazyBanks(self._build_bank)
         if self.verify_images:
             _ = self.banks["train"], self.banks["val"]  # built now, as checked
         self.train_set = self._checked_set("train", BackgroundDataset(train_bg, *self._fit))
@@ -482,21 +439,11 @@ class BlindDataModule(pl.LightningDataModule):
 
     def describe(self) -> str:
         """One paragraph on the splits, for logs and the preview command."""
-        tr, va = self.train_split, self.val_split
-        lines = [
-            f"class set {self.class_set.name!r}: train {len(tr.backgrounds)} backgrounds (Z_c), "
-            f"{len(tr.naturals)} natural (Z_c'), {len(tr.objects)} cut-outs; held-out "
-            f"{len(va.backgrounds)} / {len(va.naturals)} / {len(va.objects)}"
-        ]
-        if len(self.sources) > 1:
-            for src in self.sources:
-                c = self.per_source.get(src.name, {})
-                used = self.background_sources is None or src.name in self.background_sources
-                bg = "" if used else " (not a background source)"
-                lines.append(
-                    f"  {src.name}: train {c.get('train backgrounds', 0)} / "
-                    f"{c.get('train naturals', 0)} / {c.get('train objects', 0)}; held-out "
-                    f"{c.get('held-out backgrounds', 0)} / {c.get('held-out naturals', 0)} / "
-                    f"{c.get('held-out objects', 0)}{bg}"
-                )
-        return "\n".join(lines)
+        return describe_splits(
+            self.class_set.name,
+            self.train_split,
+            self.val_split,
+            [src.name for src in self.sources],
+            self.per_source,
+            self.background_sources,
+        )

@@ -36,6 +36,12 @@ from blindkit.evaluation.report import render_report, save_class_grid, write_rep
 from blindkit.evaluation.runner import evaluate, machine_description
 from blindkit.evaluation.schema import METRICS_SCHEMA, SchemaError, validate
 from blindkit.evaluation.sources import EvaluationError
+from blindkit.evaluation.spatial_probe import (
+    SpatialProbe,
+    SpatialProbeLatents,
+    SpatialProbeResult,
+    train_spatial_probe,
+)
 
 __all__ = [
     "DATA_RANGE",
@@ -55,6 +61,9 @@ __all__ = [
     "RemovalError",
     "Restorer",
     "SchemaError",
+    "SpatialProbe",
+    "SpatialProbeLatents",
+    "SpatialProbeResult",
     "decode_without_mask",
     "evaluate",
     "export_model",
@@ -72,6 +81,7 @@ __all__ = [
     "render_report",
     "save_class_grid",
     "train_linear_probe",
+    "train_spatial_probe",
     "validate",
     "wilson_interval",
     "write_report",

@@ -3,7 +3,7 @@
 The first table is laid out like the paper's Table IV: per class, one row per approach,
 mean L1, MSE and PSNR inside M, each approach marked *(Mask)* when it was given the mask
 and *(No Mask)* when not; the best figure of each column is bold. Tables outside M and over
-the whole image, latent leakage, the linear probe and codebook health follow.
+the whole image, latent leakage, the linear and spatial probes and codebook health follow.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ def grid_columns(with_baseline: bool) -> tuple[str, ...]:
     if not with_baseline:
         return GRID_COLUMNS
     return (*GRID_COLUMNS[:3], BASELINE_COLUMN, GRID_COLUMNS[3])
+
+
 #: Row order of the tables: mask-given baselines first, the evaluated model last (as the paper).
 ROW_ORDER = ("telea", "navier_stokes", "identity", "telea_vqvae", "vqvae_baseline", "model")
 _REGION_TITLES = {
@@ -157,26 +159,37 @@ def _probe_reading(p: dict[str, Any]) -> str:
     return "tells them apart" if p["ci_low"] > 0.5 else "below chance"
 
 
+def _probe_row(cls: str, label: str, name: str, p: dict[str, Any]) -> str:
+    if p["accuracy"] is None:
+        return f"| {cls} | {label} | {name} | n/a | | | | | {p['note']} |"
+    features = p["features"]
+    if "epochs" in p:
+        features += f", {p['epochs']} epochs"
+    return (
+        f"| {cls} | {label} | {name} | {100 * p['accuracy']:.1f}% | "
+        f"{100 * p['ci_low']:.1f}–{100 * p['ci_high']:.1f}% "
+        f"({100 * p['confidence']:.0f}% Wilson) | {p['n_test']} / {p['n_train']} | "
+        f"{100 * p['train_accuracy']:.1f}% | {features} | {_probe_reading(p)} |"
+    )
+
+
 def _probe_table(metrics: dict[str, Any]) -> list[str]:
     lines = [
-        "Logistic regression on frozen latents, held-out pairs; 50% means it cannot (blind to a "
-        "linear reader), 100% means the object is plainly in the latent.",
+        "Classifiers of frozen latents, clean (e_c) or overlaid (e_c'), scored on held-out pairs; "
+        "50% means they cannot tell them apart, 100% means the object is plainly in the latent. "
+        "Linear: logistic regression on per-channel spatial means and maxima. Spatial: a small "
+        "convolutional network on the whole latent (1x1, 3x3, 1x1 convolutions to a logit per "
+        "cell, soft maximum over space), which sees an object covering a few cells; both are "
+        "scored on the same held-out pairs.",
         "",
-        "| Class | Network | held-out accuracy | CI | held-out / train latents | train accuracy "
-        "| features | reading |",
-        "|---|---|---:|---|---:|---:|---|---|",
+        "| Class | Network | probe | held-out accuracy | CI | held-out / train latents "
+        "| train accuracy | features | reading |",
+        "|---|---|---|---:|---|---:|---:|---|---|",
     ]
     for cls, label, leak in _per_network(metrics):
-        p = leak["probe"]
-        if p["accuracy"] is None:
-            lines.append(f"| {cls} | {label} | n/a | | | | | {p['note']} |")
-            continue
-        lines.append(
-            f"| {cls} | {label} | {100 * p['accuracy']:.1f}% | "
-            f"{100 * p['ci_low']:.1f}–{100 * p['ci_high']:.1f}% "
-            f"({100 * p['confidence']:.0f}% Wilson) | {p['n_test']} / {p['n_train']} | "
-            f"{100 * p['train_accuracy']:.1f}% | {p['features']} | {_probe_reading(p)} |"
-        )
+        lines.append(_probe_row(cls, label, "linear", leak["probe"]))
+        if "spatial_probe" in leak:  # files written before it have none
+            lines.append(_probe_row(cls, label, "spatial", leak["spatial_probe"]))
     return lines
 
 
@@ -257,7 +270,7 @@ def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = 
     for region in ("inside", "outside", "whole"):
         lines += [f"## {_REGION_TITLES[region]}", "", *_image_table(metrics, region), ""]
     lines += ["## Latent leakage", "", *_leakage_table(metrics), ""]
-    lines += ["### Linear probe: can a linear classifier tell e_c from e_c'?", ""]
+    lines += ["### Linear probe and spatial probe: can a classifier tell e_c from e_c'?", ""]
     lines += [*_probe_table(metrics), ""]
     lines += ["## Codebook health", "", *_codebook_table(metrics), ""]
     if grid_files:

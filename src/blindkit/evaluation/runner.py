@@ -9,8 +9,9 @@ For every class of the evaluation images, and on the very same images for every 
   (no mask) when its checkpoint is given; and then the **reference** ``D(E(Telea(x_c', M)))``
   of that non-blind network fed the Telea inpainting: what a blind encoder exactly as good as
   mask-given inpainting would score on every figure, the latent shift ratio included;
-* **latent leakage** (:mod:`~blindkit.evaluation.leakage`) and a **linear probe**
-  (:mod:`~blindkit.evaluation.probe`) for each network;
+* **latent leakage** (:mod:`~blindkit.evaluation.leakage`), a **linear probe**
+  (:mod:`~blindkit.evaluation.probe`) and a **spatial probe**
+  (:mod:`~blindkit.evaluation.spatial_probe`) for each network;
 * **codebook health** (:mod:`~blindkit.evaluation.codebook`) over the whole set.
 
 The result is a dict following :data:`~blindkit.evaluation.schema.METRICS_SCHEMA`; with
@@ -46,6 +47,7 @@ from blindkit.evaluation.sources import (
     overlay_set_sources,
     recipe_sources,
 )
+from blindkit.evaluation.spatial_probe import SPATIAL_FEATURES, SpatialProbeLatents
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 from blindkit.outputs import move_into, sibling
 
@@ -76,6 +78,7 @@ class _ClassState:
     images: dict[str, RegionMetrics]
     leakage: dict[str, LatentLeakage]
     features: dict[str, ProbeFeatures]
+    latents: dict[str, SpatialProbeLatents]  # empty without the spatial probe
     grid: list[list[Tensor]] = field(default_factory=list)  # one list per column
     n_images: int = 0
 
@@ -113,6 +116,7 @@ def _run_class(
     grid_images: int,
     progress: bool,
     reference: bool,
+    spatial: bool,
 ) -> _ClassState:
     from tqdm import tqdm
 
@@ -122,6 +126,7 @@ def _run_class(
         images={k: RegionMetrics(min_area, DATA_RANGE).to(device) for k in keys},
         leakage={k: LatentLeakage(min_area).to(device) for k in encoders},
         features={k: ProbeFeatures(pooling).to(device) for k in encoders},
+        latents={k: SpatialProbeLatents().to(device) for k in encoders} if spatial else {},
     )
     for x_c, x_o, m in tqdm(
         source.batches(),
@@ -145,6 +150,8 @@ def _run_class(
             state.leakage[key].update(enc_c, enc_o, m)
             counters[key].update(enc_c, enc_o)
             state.features[key].update(enc_c.latent(), enc_o.latent())
+            if spatial:
+                state.latents[key].update(enc_c.latent(), enc_o.latent())
         for r in restorers:
             outputs[r.key] = r(x_o, m)
         if reference:  # the non-blind network on what mask-given inpainting restored
@@ -153,6 +160,8 @@ def _run_class(
             enc_c = clean[BASELINE_KEY]
             state.leakage[REFERENCE_KEY].update(enc_c, enc_r, m)
             state.features[REFERENCE_KEY].update(enc_c.latent(), enc_r.latent())
+            if spatial:
+                state.latents[REFERENCE_KEY].update(enc_c.latent(), enc_r.latent())
         for key, pred in outputs.items():
             state.images[key].update(pred, x_c, m)
         have = sum(t.shape[0] for t in state.grid[0]) if state.grid else 0
@@ -170,22 +179,38 @@ def _run_class(
     return state
 
 
+def _untrained(features: str, note: str) -> dict[str, Any]:
+    """A probe entry without figures; ``note`` says why."""
+    return {
+        "accuracy": None,
+        "ci_low": None,
+        "ci_high": None,
+        "confidence": 0.95,
+        "correct": None,
+        "n_test": 0,
+        "n_train": 0,
+        "train_accuracy": None,
+        "features": features,
+        "note": note,
+    }
+
+
 def _probe(state: _ClassState, key: str, pooling: Pooling, seed: int) -> dict[str, Any]:
     try:
         res = state.features[key].fit(seed=seed)
     except ValueError as exc:
-        return {
-            "accuracy": None,
-            "ci_low": None,
-            "ci_high": None,
-            "confidence": 0.95,
-            "correct": None,
-            "n_test": 0,
-            "n_train": 0,
-            "train_accuracy": None,
-            "features": pooling,
-            "note": f"probe not trained: {exc}",
-        }
+        return _untrained(pooling, f"probe not trained: {exc}")
+    return {**res.as_dict(), "note": None}
+
+
+def _spatial_probe(state: _ClassState, key: str, pooling: Pooling, seed: int) -> dict[str, Any]:
+    """The spatial probe, on the linear probe's held-out pairs (same grouping features)."""
+    if key not in state.latents:
+        return {**_untrained(SPATIAL_FEATURES, "spatial probe not run"), "epochs": 0}
+    try:
+        res = state.latents[key].fit(seed=seed, split_on=pooling)
+    except ValueError as exc:
+        return {**_untrained(SPATIAL_FEATURES, f"probe not trained: {exc}"), "epochs": 0}
     return {**res.as_dict(), "note": None}
 
 
@@ -217,6 +242,7 @@ def evaluate(
     grid_images: int = 6,
     progress: bool = True,
     reference: bool = True,
+    spatial_probe: bool = True,
 ) -> dict[str, Any]:
     """Score the blindness of a checkpoint against mask-given inpainting.
 
@@ -241,6 +267,9 @@ def evaluate(
         reference: with ``baseline_ckpt``, also score the non-blind network fed Telea's
             mask-given inpainting of ``x_c'`` (key ``telea_vqvae``): the figures of a blind
             encoder exactly as good as Telea, the floor of the latent shift ratio included.
+        spatial_probe: also train the spatial probe (:mod:`~blindkit.evaluation.spatial_probe`)
+            on each network's whole latents (kept in memory until the class is scored);
+            ``False`` records it as not run.
 
     Returns:
         The metrics dict (schema: :data:`~blindkit.evaluation.schema.METRICS_SCHEMA`).
@@ -283,6 +312,7 @@ def evaluate(
             grid_images,
             progress,
             reference,
+            spatial_probe,
         )
         images = {
             k: {r: mm.as_dict() for r, mm in acc.compute().items()} for k, acc in st.images.items()
@@ -291,7 +321,11 @@ def evaluate(
             "n_images": st.n_images,
             "images": images,
             "leakage": {
-                k: {**acc.compute(), "probe": _probe(st, k, probe_pooling, probe_seed)}
+                k: {
+                    **acc.compute(),
+                    "probe": _probe(st, k, probe_pooling, probe_seed),
+                    "spatial_probe": _spatial_probe(st, k, probe_pooling, probe_seed),
+                }
                 for k, acc in st.leakage.items()
             },
             "summary": _summary(images),

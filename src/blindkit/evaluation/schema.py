@@ -52,6 +52,20 @@ def _obj(props: dict[str, Any], required: list[str] | None = None) -> dict[str, 
 
 _COUNT = {"type": "integer", "minimum": 0}
 
+#: The fields of a probe's result (``ProbeResult.as_dict()`` plus ``note``).
+_PROBE_FIELDS: dict[str, Any] = {
+    "accuracy": _FRACTION_OR_NULL,
+    "ci_low": _FRACTION_OR_NULL,
+    "ci_high": _FRACTION_OR_NULL,
+    "confidence": {"type": "number", "minimum": 0, "maximum": 1},
+    "correct": {"type": ["integer", "null"], "minimum": 0},
+    "n_test": _COUNT,
+    "n_train": _COUNT,
+    "train_accuracy": _FRACTION_OR_NULL,
+    "features": {"enum": ["mean-max", "flatten"]},
+    "note": {"type": ["string", "null"]},
+}
+
 METRICS_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "blindkit evaluate metrics.json",
@@ -75,19 +89,9 @@ METRICS_SCHEMA: dict[str, Any] = {
             },
             required=["label", "uses_mask", "kind"],
         ),
-        "probe": _obj(
-            {
-                "accuracy": _FRACTION_OR_NULL,
-                "ci_low": _FRACTION_OR_NULL,
-                "ci_high": _FRACTION_OR_NULL,
-                "confidence": {"type": "number", "minimum": 0, "maximum": 1},
-                "correct": {"type": ["integer", "null"], "minimum": 0},
-                "n_test": _COUNT,
-                "n_train": _COUNT,
-                "train_accuracy": _FRACTION_OR_NULL,
-                "features": {"enum": ["mean-max", "flatten"]},
-                "note": {"type": ["string", "null"]},
-            }
+        "probe": _obj(_PROBE_FIELDS),
+        "spatial_probe": _obj(
+            {**_PROBE_FIELDS, "features": {"const": "spatial"}, "epochs": _COUNT}
         ),
         "leakage": _obj(
             {
@@ -98,8 +102,10 @@ METRICS_SCHEMA: dict[str, Any] = {
                 "n_images": _COUNT,
                 "skipped": _per_region(_COUNT),
                 "probe": {"$ref": "#/$defs/probe"},
+                "spatial_probe": {"$ref": "#/$defs/spatial_probe"},
             },
-            # latent_shift_ratio came later: files written before it still validate
+            # latent_shift_ratio and spatial_probe came later: files written before them
+            # still validate
             required=[
                 "latent_abs_diff",
                 "identical_codes",

@@ -224,6 +224,12 @@ def removal_share(
     return (blind - nonblind) / (reference - nonblind)
 
 
+def _spatial(leak: dict[str, Any]) -> dict[str, Any]:
+    """A network's spatial probe entry (``None`` figures where metrics have none)."""
+    empty = {"accuracy": None, "ci_low": None, "ci_high": None, "n_test": 0}
+    return leak.get("spatial_probe") or empty
+
+
 def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
     """The figures of one (variant, evaluation set) from ``evaluate``'s metrics."""
     from blindkit.checkpoint import load_checkpoint
@@ -238,6 +244,7 @@ def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
 
     leak = c["leakage"]["model"]
     probe = leak["probe"]
+    spatial = _spatial(leak)
     book = metrics["codebook"]["model"]
     row: dict[str, Any] = {
         "psnr_inside": psnr("model", "inside"),
@@ -256,6 +263,9 @@ def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
         "probe": probe["accuracy"],
         "probe_ci": [probe["ci_low"], probe["ci_high"]],
         "probe_n_test": probe["n_test"],
+        "spatial_probe": spatial["accuracy"],
+        "spatial_probe_ci": [spatial["ci_low"], spatial["ci_high"]],
+        "spatial_probe_n_test": spatial["n_test"],
         "n_images": c["n_images"],
         "wall_s": round(wall, 1),
     }
@@ -263,11 +273,13 @@ def _row(metrics: dict[str, Any], ckpt: Path, wall: float) -> dict[str, Any]:
         bl = c["leakage"]["vqvae_baseline"]
         row["nonblind_shift_ratio"] = bl.get("latent_shift_ratio")
         row["nonblind_probe"] = bl["probe"]["accuracy"]
+        row["nonblind_spatial_probe"] = _spatial(bl)["accuracy"]
     if "telea_vqvae" in c["leakage"]:  # the non-blind model fed Telea's mask-given inpainting
         row["reference_inside"] = psnr("telea_vqvae", "inside")
         row["reference_outside"] = psnr("telea_vqvae", "outside")
         row["reference_shift_ratio"] = c["leakage"]["telea_vqvae"].get("latent_shift_ratio")
         row["reference_probe"] = c["leakage"]["telea_vqvae"]["probe"]["accuracy"]
+        row["reference_spatial_probe"] = _spatial(c["leakage"]["telea_vqvae"])["accuracy"]
         row["removal_share"] = removal_share(
             row["psnr_inside"], row.get("nonblind_inside"), row["reference_inside"]
         )

@@ -37,6 +37,9 @@ _FIGURES = (
     "reference_shift_ratio",
     "probe",
     "nonblind_probe",
+    "spatial_probe",
+    "nonblind_spatial_probe",
+    "reference_spatial_probe",
     "loss_l_end_over_min",
     "wall_s",
     "nonblind_wall_s",
@@ -52,6 +55,12 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
     return m, sd
 
 
+def _widest_halfwidth(rows: list[dict[str, Any]], key: str) -> float | None:
+    """Half the widest interval ``rows[i][key]`` over seeds (``None`` without one)."""
+    ci = [r[key] for r in rows if r.get(key) and r[key][0] is not None]
+    return max((hi - lo) / 2 for lo, hi in ci) if ci else None
+
+
 def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Mean and standard deviation over seeds of each (dataset, evaluation set, variant)."""
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
@@ -63,11 +72,9 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for f in _FIGURES:
             m, sd = _mean_std([r.get(f) for r in rs])  # type: ignore[misc]
             agg[f], agg[f"{f}_std"] = m, sd
-        ci = [r["probe_ci"] for r in rs if r.get("probe_ci") and r["probe_ci"][0] is not None]
-        agg["probe_ci_halfwidth"] = (
-            max((hi - lo) / 2 for lo, hi in ci) if ci else None  # the widest seed's
-        )
-        agg["probe_n_test"] = min((r.get("probe_n_test") or 0) for r in rs)
+        for probe in ("probe", "spatial_probe"):
+            agg[f"{probe}_ci_halfwidth"] = _widest_halfwidth(rs, f"{probe}_ci")
+            agg[f"{probe}_n_test"] = min((r.get(f"{probe}_n_test") or 0) for r in rs)
         out.append(agg)
     return out
 
@@ -112,12 +119,13 @@ def render_results(results: dict[str, Any]) -> str:
         "",
         "| dataset | eval set | variant | in M | Telea (M) | NS (M) | identity | non-blind in M "
         "| Telea→non-blind in M | removal share | in − Telea | in − non-blind | outside M | non-blind outside | out − non-blind | "
-        "whole | shift ratio (non-blind; Telea→non-blind) | probe % (non-blind) | ±CI | perplexity top/bottom "
+        "whole | shift ratio (non-blind; Telea→non-blind) | probe % (non-blind) | ±CI "
+        "| spatial probe % (non-blind; Telea→non-blind) | ±CI | perplexity top/bottom "
         "blind÷non-blind | usage top/bottom blind÷non-blind | L_l end/min | train s |",
-        "|---|---|---|" + "---:|" * 21,
+        "|---|---|---|" + "---:|" * 22,
     ]
     for a in aggregate(results["rows"]):
-        ci = a.get("probe_ci_halfwidth")
+        ci, sci = a.get("probe_ci_halfwidth"), a.get("spatial_probe_ci_halfwidth")
         lines.append(
             f"| {a['dataset']} | {a['eval_set']} | `{a['variant']}` | {_pm(a, 'psnr_inside')} | "
             f"{_pm(a, 'telea_inside')} | {_pm(a, 'navier_stokes_inside')} | "
@@ -131,6 +139,10 @@ def render_results(results: dict[str, Any]) -> str:
             f"{_pm(a, 'probe', 1, 100)} "
             f"({_pm(a, 'nonblind_probe', 1, 100)}) | "
             f"{'n/a' if ci is None else f'{100 * ci:.1f}'} | "
+            f"{_pm(a, 'spatial_probe', 1, 100)} "
+            f"({_pm(a, 'nonblind_spatial_probe', 1, 100)}; "
+            f"{_pm(a, 'reference_spatial_probe', 1, 100)}) | "
+            f"{'n/a' if sci is None else f'{100 * sci:.1f}'} | "
             f"{_ratio(a, 'perplexity_top', 'nonblind_perplexity_top')} / "
             f"{_ratio(a, 'perplexity_bottom', 'nonblind_perplexity_bottom')} | "
             f"{_ratio(a, 'usage_top', 'nonblind_usage_top')} / "
@@ -146,7 +158,10 @@ def render_results(results: dict[str, Any]) -> str:
         "(in M − non-blind in M) / (Telea→non-blind in M − non-blind in M), 1 = as blind "
         "as mask-given inpainting. Probe: a linear classifier telling e_c from e_c' on "
         "held-out pairs (50 % = blind; pairs of one background kept on one side), with the "
-        "half-width of its 95 % Wilson interval. L_l end/min: the last 50-step window mean of "
+        "half-width of its 95 % Wilson interval (the widest seed's). Spatial probe: a small "
+        "convolutional classifier of the whole latent on the same held-out pairs, which sees "
+        "an object covering a few latent cells (the linear probe reads per-channel means and "
+        "maxima and can miss it). L_l end/min: the last 50-step window mean of "
         "L_l over its smallest (runaway when large).",
         "",
     ]
