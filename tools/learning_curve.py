@@ -38,6 +38,7 @@ COLUMNS = (
     ("images", "images"),
     ("budget", "steps"),
     ("seed", "seed"),
+    ("variant", "variant"),
     ("removal_share", "removal share"),
     ("psnr_inside", "in M"),
     ("nonblind_inside", "non-blind in M"),
@@ -67,7 +68,13 @@ def parse_point(text: str) -> tuple[int | None, float, int]:
 
 
 def _fit_point(
-    recipe: str, label: str, images: int | None, steps: int, seed: int, root: Path
+    recipe: str,
+    label: str,
+    images: int | None,
+    steps: int,
+    seed: int,
+    root: Path,
+    extra: dict[str, Any] | None = None,
 ) -> tuple[Path, float]:
     from blindkit.experiments import blindness as bn
 
@@ -76,6 +83,7 @@ def _fit_point(
         "trainer.max_steps": steps,
         "trainer.enable_progress_bar": False,
         "data.init_args.max_class_images": images,
+        **(extra or {}),
     }
     out = bn._fit(ds, label, overrides, {}, root, seed, False, bn._Log())
     assert out is not None
@@ -91,8 +99,16 @@ def run_point(args: argparse.Namespace, point: tuple[int | None, float, int]) ->
     images, budget, seed = point
     steps = round(load_recipe(args.recipe)["trainer"]["max_steps"] * budget)
     tag = f"{'all' if images is None else images}_x{budget:g}_s{seed}"
+    extra = dict(_parse_set(t) for t in args.blind_set)
+    variant = "".join(f"_{k.rsplit('.', 1)[-1]}{v}" for k, v in sorted(extra.items()))
     blind = _fit_point(
-        args.recipe, "blind", images, steps, seed, args.out / "train" / f"blind_{tag}"
+        args.recipe,
+        "blind",
+        images,
+        steps,
+        seed,
+        args.out / "train" / f"blind_{tag}{variant}",
+        extra,
     )
     twin = _fit_point(
         args.twin, "nonblind", images, steps, seed, args.out / "train" / f"nonblind_{tag}"
@@ -101,7 +117,7 @@ def run_point(args: argparse.Namespace, point: tuple[int | None, float, int]) ->
         blind[0],
         args.overlay_set,
         baseline_ckpt=twin[0],
-        out_dir=args.out / "eval" / tag,
+        out_dir=args.out / "eval" / f"{tag}{variant}",
         batch_size=50,
         progress=False,
     )
@@ -112,8 +128,19 @@ def run_point(args: argparse.Namespace, point: tuple[int | None, float, int]) ->
     for lv in ("top", "bottom"):
         nb = row.get(f"nonblind_perplexity_{lv}")
         row[f"ppl_ratio_{lv}"] = row[f"perplexity_{lv}"] / nb if nb else None
-    row["tag"] = tag
+    row["tag"] = tag + variant
+    row["variant"] = variant.lstrip("_") or "shipped"
     return row
+
+
+def _parse_set(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` (a dotted override of the blind model only; VALUE read as YAML)."""
+    import yaml
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise SystemExit(f"--blind-set: {text!r} is not KEY=VALUE")
+    return key, yaml.safe_load(value)
 
 
 def _fmt(v: Any) -> str:
@@ -203,6 +230,7 @@ def report(out: Path, rows: list[dict[str, Any]], base_steps: int, n_all: int | 
     rows = sorted(rows, key=key)
     (out / "results.json").write_text(json.dumps({"rows": rows}, indent=1))
     write_table(rows, out / "results.md")
+    rows = [r for r in rows if r.get("variant", "shipped") == "shipped"]  # the plots' curve
     data_rows = [
         {**r, "n": float(n_all if r["images"] == "all" and n_all else r["images"])}
         for r in rows
@@ -232,6 +260,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--recipe", default="experiments/coco_all_person_blind")
     ap.add_argument("--twin", default="experiments/coco_all_person_nonblind")
     ap.add_argument("--points", nargs="*", default=[], help="IMAGES:BUDGET:SEED ...")
+    ap.add_argument(
+        "--blind-set",
+        nargs="*",
+        default=[],
+        help="KEY=VALUE overrides of the blind model only (the twin is reused): a variant",
+    )
     ap.add_argument(
         "--n-all", type=int, default=None, help="training class images of 'all' (for the plot)"
     )
