@@ -90,8 +90,15 @@ def _fit_point(
     return out
 
 
-def run_point(args: argparse.Namespace, point: tuple[int | None, float, int]) -> dict[str, Any]:
-    """Train (or reuse) one point's blind model and twin, and score them."""
+def run_point(
+    args: argparse.Namespace, point: tuple[int | None, float, int]
+) -> dict[str, Any] | None:
+    """Train (or reuse) one point's blind model and twin, and score them.
+
+    With ``--train-only blind`` (or ``twin``) only that model is trained and ``None`` is
+    returned: two processes can train a point's two models side by side, and a later call
+    without the flag reuses both and scores them.
+    """
     from blindkit.evaluation import evaluate
     from blindkit.experiments.blindness import _row
     from blindkit.recipe import load_recipe
@@ -101,18 +108,26 @@ def run_point(args: argparse.Namespace, point: tuple[int | None, float, int]) ->
     tag = f"{'all' if images is None else images}_x{budget:g}_s{seed}"
     extra = dict(_parse_set(t) for t in args.blind_set)
     variant = "".join(f"_{k.rsplit('.', 1)[-1]}{v}" for k, v in sorted(extra.items()))
-    blind = _fit_point(
-        args.recipe,
-        "blind",
-        images,
-        steps,
-        seed,
-        args.out / "train" / f"blind_{tag}{variant}",
-        extra,
+    blind = (
+        None
+        if args.train_only == "twin"
+        else _fit_point(
+            args.recipe,
+            "blind",
+            images,
+            steps,
+            seed,
+            args.out / "train" / f"blind_{tag}{variant}",
+            extra,
+        )
     )
+    if args.train_only == "blind":
+        return None
     twin = _fit_point(
         args.twin, "nonblind", images, steps, seed, args.out / "train" / f"nonblind_{tag}"
     )
+    if args.train_only == "twin" or blind is None:
+        return None
     metrics = evaluate(
         blind[0],
         args.overlay_set,
@@ -269,6 +284,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--n-all", type=int, default=None, help="training class images of 'all' (for the plot)"
     )
+    ap.add_argument(
+        "--train-only",
+        choices=("blind", "twin"),
+        default=None,
+        help="train only this model of each point, score nothing",
+    )
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plots")
     args = ap.parse_args(argv)
     import torch
@@ -284,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
         for text in args.points:
             t0 = time.perf_counter()
             row = run_point(args, parse_point(text))
+            if row is None:  # --train-only
+                continue
             if store.is_file():  # another process of the curve may have added points
                 rows = json.loads(store.read_text())["rows"]
             rows = [r for r in rows if r.get("tag") != row["tag"]] + [row]

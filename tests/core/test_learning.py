@@ -11,6 +11,16 @@ from seed 0 alone; the figures are in each test's comments. Until then the first
 for 0.65x inside M, which seeds 1 and 2 missed (0.75, 0.73), and the unpaired model came
 within a hair of it (0.67 against the blind model's 0.63 at seed 0): it did not isolate
 the Siamese terms.
+
+With the k-means++ codebook initialisation (2026-12-24), the sweep was rerun on a 2-core AMD
+EPYC with AVX512-BF16, ``SEED_SHIFT=0..3`` (``tools/seedshift.py``), in bf16-mixed (what
+``auto`` picks there) and in fp32. Blind/plain error inside M: bf16 0.58, 0.49, **0.89**,
+0.54; fp32 0.78, 0.83, **0.96**, 0.47. Latent shift blind/unpaired: bf16 0.78, 0.58, **0.83**,
+0.68; fp32 0.65, **0.88**, **0.84**, 0.69. Outside M, blind/plain: bf16 1.00, 0.90, **1.59**,
+0.97. The old initialisation on the same box in bf16 failed too, at another seed: inside M
+0.61, **0.86**, 0.85, 0.45; outside M 1.04, **1.48**, 1.00, 0.99. So at 600 steps of this tiny
+model one draw in four misses a margin in bf16 with either initialisation; seed 0, the one
+this file runs, passes in both precisions. The margins were left as set.
 """
 
 import functools
