@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import statistics
 import sys
 import time
@@ -107,7 +108,10 @@ def run_point(
     steps = round(load_recipe(args.recipe)["trainer"]["max_steps"] * budget)
     tag = f"{'all' if images is None else images}_x{budget:g}_s{seed}"
     extra = dict(_parse_set(t) for t in args.blind_set)
-    variant = "".join(f"_{k.rsplit('.', 1)[-1]}{v}" for k, v in sorted(extra.items()))
+    variant = "".join(
+        "_" + re.sub(r"[^A-Za-z0-9.]+", "-", f"{k.rsplit('.', 1)[-1]}{v}").strip("-")
+        for k, v in sorted(extra.items())
+    )
     blind = (
         None
         if args.train_only == "twin"
