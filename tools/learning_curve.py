@@ -86,9 +86,39 @@ def _fit_point(
         "data.init_args.max_class_images": images,
         **(extra or {}),
     }
+    _check_record(root, recipe, overrides, seed)
     out = bn._fit(ds, label, overrides, {}, root, seed, False, bn._Log())
     assert out is not None
     return out
+
+
+def _check_record(root: Path, recipe: str, overrides: dict[str, Any], seed: int) -> None:
+    """Refuse to replace a finished run that another setting trained; adopt another spelling.
+
+    The harness's ``_fit`` retrains a folder whose record differs from the request, deleting
+    the finished run. Here a record that differs only in how the folder was written
+    (relative or absolute) is rewritten to this call's spelling and reused; any other
+    difference stops the curve with the folder and the keys that differ.
+    """
+    done = root / "done.json"
+    if not done.is_file():
+        return
+    info = json.loads(done.read_text())
+    stored = info.get("run", {})
+    want = {**overrides, "seed_everything": seed, "trainer.default_root_dir": str(root)}
+    have = dict(stored.get("overrides", {}))
+    same_dir = Path(have.get("trainer.default_root_dir", "")).resolve() == root.resolve()
+    if same_dir:
+        have["trainer.default_root_dir"] = str(root)
+    diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+    if stored.get("recipes") != [recipe] or diff:
+        raise SystemExit(
+            f"{root}: a finished run with other settings is there ({diff or 'recipes'}); "
+            "move it away or choose another --out"
+        )
+    if stored["overrides"] != have:  # only the folder's spelling: adopt this call's
+        info["run"]["overrides"] = have
+        done.write_text(json.dumps(info))
 
 
 def run_point(
@@ -301,6 +331,7 @@ def main(argv: list[str] | None = None) -> int:
     from blindkit.recipe import load_recipe
 
     torch.set_num_threads(1)
+    args.out = args.out.resolve()  # one spelling of every run's folder in its record
     args.out.mkdir(parents=True, exist_ok=True)
     store = args.out / "results.json"
     rows: list[dict[str, Any]] = json.loads(store.read_text())["rows"] if store.is_file() else []
