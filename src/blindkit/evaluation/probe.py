@@ -47,6 +47,29 @@ __all__ = [
 Pooling = Literal["mean-max", "flatten"]
 
 
+def check_pairs(clean: Tensor, overlay: Tensor, layout: str, what: str) -> int:
+    """The number of pairs of a probe's inputs, after checking that they pair up.
+
+    Args:
+        clean: ``e_c``'s features or latents.
+        overlay: ``e_c'``'s, of the same shape.
+        layout: the expected layout, ``"(N, F)"`` or ``"(N, C, h, w)"`` (its rank is checked).
+        what: ``"features"`` or ``"latents"``, for the message.
+
+    Raises:
+        ValueError: shapes that differ or have another rank, or fewer than 4 pairs.
+    """
+    if clean.shape != overlay.shape or clean.ndim != layout.count(",") + 1:
+        raise ValueError(
+            f"clean and overlay {what} must both be {layout}, got {tuple(clean.shape)} and "
+            f"{tuple(overlay.shape)}"
+        )
+    n = int(clean.shape[0])
+    if n < 4:
+        raise ValueError(f"the probe needs at least 4 pairs, got {n}")
+    return n
+
+
 def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     """The Wilson score interval of a binomial proportion.
 
@@ -237,14 +260,7 @@ def train_linear_probe(
     Raises:
         ValueError: fewer than 4 pairs, or shapes that do not pair up.
     """
-    if clean.shape != overlay.shape or clean.ndim != 2:
-        raise ValueError(
-            f"clean and overlay features must both be (N, F), got {tuple(clean.shape)} and "
-            f"{tuple(overlay.shape)}"
-        )
-    n = clean.shape[0]
-    if n < 4:
-        raise ValueError(f"the probe needs at least 4 pairs, got {n}")
+    check_pairs(clean, overlay, "(N, F)", "features")
     test_idx, train_idx = _grouped_split(clean, test_fraction, seed)
 
     def stack(idx: Tensor) -> tuple[Tensor, Tensor]:

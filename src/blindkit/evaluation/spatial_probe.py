@@ -44,6 +44,7 @@ from blindkit.evaluation.probe import (
     ProbeResult,
     _correct,
     _grouped_split,
+    check_pairs,
     probe_features,
     wilson_interval,
 )
@@ -244,14 +245,7 @@ def train_spatial_probe(
     Raises:
         ValueError: fewer than 4 pairs, or shapes that do not pair up.
     """
-    if clean.shape != overlay.shape or clean.ndim != 4:
-        raise ValueError(
-            f"clean and overlay latents must both be (N, C, h, w), got {tuple(clean.shape)} "
-            f"and {tuple(overlay.shape)}"
-        )
-    n = clean.shape[0]
-    if n < 4:
-        raise ValueError(f"the probe needs at least 4 pairs, got {n}")
+    check_pairs(clean, overlay, "(N, C, h, w)", "latents")
     clean, overlay = clean.detach().float().cpu(), overlay.detach().float().cpu()
     test_idx, fit_idx, val_idx = spatial_probe_split(
         clean, test_fraction, val_fraction, seed, split_on
