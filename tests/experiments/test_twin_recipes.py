@@ -35,6 +35,7 @@ def test_every_shipped_twin_is_found() -> None:
         "experiments/coco_person_blind",
         "experiments/coco_all_person_blind",
         "experiments/coco_all_car_blind",
+        "experiments/coco_car_blind",
         "experiments/carpark_pretrain_blind",
     } <= names
 
