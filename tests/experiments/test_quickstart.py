@@ -14,6 +14,7 @@ from blindkit.cli.experiment_quickstart import main
 from blindkit.data import OverlaySet
 from blindkit.data.io import read_image
 from blindkit.evaluation import METRICS_SCHEMA, validate
+from blindkit.experiments.quickstart_report import print_headline
 
 
 @pytest.fixture(scope="module")
@@ -48,11 +49,26 @@ def test_headline_is_what_metrics_json_holds(run) -> None:
     assert h["psnr_telea"] == car["images"]["telea"]["inside"]["psnr"]
     assert h["psnr_nonblind"] == car["images"]["vqvae_baseline"]["inside"]["psnr"]
     assert h["psnr_reference"] == car["images"]["telea_vqvae"]["inside"]["psnr"]
+    assert h["psnr_outside_blind"] == car["images"]["model"]["outside"]["psnr"]
+    assert h["psnr_outside_nonblind"] == car["images"]["vqvae_baseline"]["outside"]["psnr"]
     assert h["blind_beats_telea"] == (h["psnr_blind"] > h["psnr_telea"])
     assert h["n_images"] == summary["overlay_set_images"] == 8
     report = (out / "report.md").read_text()
     assert f"{h['psnr_blind']:.2f}" in report and f"{h['psnr_telea']:.2f}" in report
     assert f"| {h['psnr_reference']:.2f} |" in report
+
+
+def test_printed_summary_has_the_outside_m_figure(run, capsys) -> None:
+    """The figures a user reads first include what blinding costs outside M (issue 29)."""
+    out: Path = run["out"]  # type: ignore[assignment]
+    summary = json.loads((out / "quickstart.json").read_text())
+    print_headline(summary, out)
+    text = capsys.readouterr().out
+    h = summary["headline"]
+    diff = h["psnr_outside_blind"] - h["psnr_outside_nonblind"]
+    line = f"outside M: blind {h['psnr_outside_blind']:.2f}, non-blind"
+    assert line in text and f"{diff:+.2f} against the non-blind" in text
+    assert text.count("outside M:") == 2  # the overlay set and the rendered pairs
 
 
 def test_trains_through_the_recipe_on_coco_data_and_identically(run) -> None:

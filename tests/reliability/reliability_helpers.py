@@ -12,6 +12,8 @@ import hashlib
 import io
 import json
 import os
+import subprocess
+import sys
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +22,7 @@ import cv2
 import numpy as np
 
 from blindkit.cli import main
+from blindkit.files import shown
 
 TINY_RECIPE = "experiments/tiny_blind"
 
@@ -44,16 +47,60 @@ def run(*argv: str | os.PathLike[str]) -> Result:
     return Result(int(code), out.getvalue(), err.getvalue())
 
 
-def one_line_error(result: Result, *names: str | os.PathLike[str]) -> str:
-    """Assert a one-line error (status 2, no traceback) naming each of ``names``; return it."""
+#: The hint only the last-resort guard of ``blindkit.cli.main`` prints: an error nobody foresaw.
+GUARD_HINT = "shows the traceback)"
+
+
+def one_line_error(result: Result, *names: str | os.PathLike[str], guard: bool = False) -> str:
+    """Assert a one-line error (status 2, no traceback) naming each of ``names``; return it.
+
+    Names are compared in their printable form (:func:`blindkit.files.shown`), so a file name
+    that is not UTF-8 is looked for as ``\\xNN``. Unless ``guard``, the line must not come
+    from the last-resort guard (an error blindkit did not foresee).
+    """
     text = result.err
     assert "Traceback" not in text, text
     errors = [ln for ln in text.splitlines() if "error:" in ln]
     assert result.code == 2, (result.code, text[-2000:])
     assert len(errors) == 1, text[-2000:]
+    if not guard:
+        assert GUARD_HINT not in errors[0], f"last-resort guard: {errors[0]}"
     for name in names:
-        assert os.fspath(name) in errors[0], (os.fspath(name), errors[0])
+        want = shown(name) if isinstance(name, bytes) else shown(os.fspath(name))
+        assert want in errors[0], (want, errors[0])
     return errors[0]
+
+
+def run_process(
+    *argv: str | bytes | os.PathLike[str] | os.PathLike[bytes],
+    cwd: str | os.PathLike[str] | None = None,
+    timeout: float = 300,
+    env: dict[str, str] | None = None,
+) -> Result:
+    """Run ``python -m blindkit ARGV`` in a subprocess (arguments may be bytes).
+
+    A death by signal (a segfault, say) fails the calling test at once, with what the process
+    printed: no command may ever end that way.
+    """
+    cmd: list[str | bytes] = [sys.executable, "-m", "blindkit"]
+    cmd += [a if isinstance(a, bytes | str) else os.fspath(a) for a in argv]
+    full_env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONIOENCODING": "utf-8", **(env or {})}
+    proc = subprocess.run(
+        cmd, cwd=cwd, capture_output=True, timeout=timeout, env=full_env, check=False
+    )
+    out = proc.stdout.decode("utf-8", "backslashreplace")
+    err = proc.stderr.decode("utf-8", "backslashreplace")
+    assert proc.returncode >= 0, f"killed by signal {-proc.returncode}: {err[-2000:]}"
+    return Result(proc.returncode, out, err)
+
+
+#: A file-name part that is not valid UTF-8 (any POSIX file system takes it).
+NON_UTF8 = b"caf\xe9-\xff"
+
+
+def non_utf8(folder: Path, stem: str, suffix: str = "") -> Path:
+    """``folder / (stem + NON_UTF8 + suffix)`` as a Path (surrogate-escaped, as ``os`` gives it)."""
+    return folder / os.fsdecode(stem.encode() + NON_UTF8 + suffix.encode())
 
 
 def _digest(path: Path) -> str:

@@ -18,6 +18,7 @@ from blindkit.allocator import retain_freed_memory
 from blindkit.cli import messages
 from blindkit.cli.commands import COMMANDS
 from blindkit.errors import BlindkitError
+from blindkit.files import shown_text
 from blindkit.registry import PLUGIN_PATH_ENV, PluginError, load_plugins
 from blindkit.trust import allow_import
 
@@ -97,7 +98,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # the last guard: a bug or an unforeseen input, still one line
         messages.print_details(exc)
         hint = "" if messages.VERBOSE else " (blindkit --verbose ... shows the traceback)"
-        print(f"blindkit: error: {messages.first_line(exc)}{hint}", file=sys.stderr)
+        line = shown_text(messages.first_line(exc))
+        print(f"blindkit: error: {line}{hint}", file=sys.stderr)
         return 2
     finally:
         messages.VERBOSE = saved

@@ -29,7 +29,8 @@ def headline(metrics: dict[str, Any], class_name: str = CLASS) -> dict[str, Any]
 
     Returns:
         ``n_images``; PSNR inside M (dB) of the blind model (no mask), Telea and Navier-Stokes
-        (given M), the non-blind VQ-VAE (no mask) and identity; their difference blind - Telea
+        (given M), the non-blind VQ-VAE (no mask) and identity; PSNR outside M of the blind and
+        the non-blind model (what blinding costs the rest of the image); blind - Telea
         and whether it is positive; the probe's held-out accuracy and 95% Wilson interval for
         each network (``None`` where the probe was not trained).
 
@@ -38,6 +39,7 @@ def headline(metrics: dict[str, Any], class_name: str = CLASS) -> dict[str, Any]
     """
     c = metrics["classes"][class_name]
     inside = {k: v["inside"]["psnr"] for k, v in c["images"].items()}
+    outside = {k: v["outside"]["psnr"] for k, v in c["images"].items() if "outside" in v}
     probes = {k: v["probe"] for k, v in c["leakage"].items()}
 
     def probe(key: str) -> dict[str, float] | None:
@@ -55,6 +57,8 @@ def headline(metrics: dict[str, Any], class_name: str = CLASS) -> dict[str, Any]
         "psnr_nonblind": inside.get("vqvae_baseline"),
         "psnr_reference": inside.get("telea_vqvae"),
         "psnr_identity": inside["identity"],
+        "psnr_outside_blind": outside.get("model"),
+        "psnr_outside_nonblind": outside.get("vqvae_baseline"),
         "blind_minus_telea": s["model_minus_telea_psnr_db"],
         "blind_beats_telea": s["model_beats_telea"],
         "probe_blind": probe("model"),
@@ -163,6 +167,10 @@ def print_headline(summary: dict[str, Any], out: Path) -> None:
             f"  blind minus Telea         {'   n/a' if diff is None else f'{diff:+6.2f}'}  "
             f"({'beats' if h['blind_beats_telea'] else 'does not beat'} Telea)"
         )
+        out_b, out_n = h.get("psnr_outside_blind"), h.get("psnr_outside_nonblind")
+        if out_b is not None:
+            cost = "" if out_n is None else f", {out_b - out_n:+.2f} against the non-blind"
+            print(f"  outside M: blind {_db(out_b)}, non-blind {_db(out_n)} dB{cost}")
         print(
             f"  probe accuracy (50% = blind): blind {format_probe(h['probe_blind'])}, "
             f"non-blind {format_probe(h['probe_nonblind'])}"

@@ -22,18 +22,17 @@ import json
 import math
 import os
 import random
-import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
-from tqdm import tqdm
 
 from blindkit.data.overlay_set import write_overlay_set
 from blindkit.downstream.pose import matrix_from_ypr
 from blindkit.outputs import staged
+from blindkit.progress import bar as progress_bar
 from blindkit.sim.carpark.camera import DEFAULT_RIG, camera_batch, find_camera, world_poses
 from blindkit.sim.carpark.cars import derive_seed
 from blindkit.sim.carpark.export import CocoWriter, preview_grid, write_poses_csv, write_rgb
@@ -187,9 +186,7 @@ def _render_run(
         pos, quat = world_poses(views, data.map_yaw_deg)
         write_poses_csv(folder / "poses.csv", frames.tolist(), views.level, pos, quat)
         coco = CocoWriter()
-        bar = tqdm(
-            total=len(views), desc=f"{spec.name} {cam.name}", disable=not progress, file=sys.stderr
-        )
+        bar = progress_bar(total=len(views), desc=f"{spec.name} {cam.name}", disable=not progress)
         for s in range(0, len(views), data.batch):
             part = views.subset(slice(s, s + data.batch))
             noise = _noise_seed(data.seed, spec.route_name, cam.name, s)
@@ -242,7 +239,7 @@ def write_pretrain(
     coco = CocoWriter()
     rng = random.Random(derive_seed(data.seed, "pretrain"))
     per_day = [n // days + (1 if d < n % days else 0) for d in range(days)]
-    bar = tqdm(total=n, desc="pretrain pairs", disable=not progress, file=sys.stderr)
+    bar = progress_bar(total=n, desc="pretrain pairs", disable=not progress)
 
     def samples() -> Iterator[dict[str, Any]]:
         sid = 0
