@@ -431,6 +431,32 @@ def cases() -> list[Case]:
             ["fit", "--config", "experiments/tiny_blind", "--trainer.max_steps", "1"],
             env={"BLINDKIT_PROGRESS": "fancy"},
         ),
+        Case(
+            "fit into a root whose name is not UTF-8",
+            [
+                "fit",
+                "--config",
+                "experiments/tiny_blind",
+                "--trainer.max_steps",
+                "1",
+                "--trainer.default_root_dir",
+                b"root-\xff",
+            ],
+            "ok",
+        ),
+        Case(
+            "validate a recipe whose name is not UTF-8",
+            ["recipe", "validate", b"recipe-\xe9.yaml"],
+            "ok",
+            setup=lambda t: (t / os.fsdecode(b"recipe-\xe9.yaml")).write_text(
+                "blindkit_recipe: 1\ncompose: [experiments/tiny_blind]\n"
+            ),
+        ),
+        Case(
+            "fit with max_time of one second",
+            ["fit", "--config", "experiments/tiny_blind", "--trainer.max_time", "00:00:00:01"],
+            "ok",
+        ),
         Case("an unknown command", ["frobnicate"]),
         Case("an option with no value", ["remove", "--ckpt"]),
     ]

@@ -1,8 +1,10 @@
 """Load networks from blindkit checkpoints, safely (``torch.load(weights_only=True)``).
 
 Every problem with a checkpoint is one :class:`CheckpointError` line naming the file and,
-where there is one, the key: a missing or unreadable file, a ``state_dict`` or
-``hyper_parameters`` that is not a mapping, network sizes of the wrong type or range, weights
+where there is one, the key: a missing or unreadable file, a file the safe loader refuses
+(the callable it holds and where, :mod:`blindkit.checkpoint_scan`; never torch's advice to
+load it unsafely), a ``state_dict`` or ``hyper_parameters`` that is not a mapping, network
+sizes of the wrong type or range, a training size outside :data:`TRAIN_SIZE_RANGE`, weights
 that do not fit the sizes, and NaN or infinite weights.
 """
 
@@ -10,22 +12,28 @@ from __future__ import annotations
 
 import inspect
 import math
+import warnings
+import weakref
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from blindkit.checkpoint_scan import refusal_reason
 from blindkit.errors import BlindkitError
+from blindkit.files import os_reason, shown
 from blindkit.models.vqvae2 import VQVAE2
 
 __all__ = [
     "NET_CONFIG_KEY",
     "TRAIN_SIZE_KEY",
+    "TRAIN_SIZE_RANGE",
     "CheckpointError",
     "check_net_config",
     "load_checkpoint",
     "load_vqvae",
     "net_config",
+    "source_of",
     "train_size",
     "vqvae_from_checkpoint",
 ]
@@ -38,35 +46,17 @@ NET_CONFIG_KEY = "blindkit_net_config"
 #: trained on (the last training batch's). Checkpoints written before it existed lack it.
 TRAIN_SIZE_KEY = "blindkit_train_size"
 
+#: Sides a training size may claim: the VQ-VAE-2's top level downsamples 8x (8 px at least);
+#: ``blindkit remove --size`` takes at most 8192, which already needs gigabytes.
+TRAIN_SIZE_RANGE = (8, 8192)
+
 _CODEBOOK_INITS = ("kmeans", "sample", "random")
+_SOURCES: weakref.WeakKeyDictionary[VQVAE2, str] = weakref.WeakKeyDictionary()
 _LISTED = 3
-_TORCH_ADVICE = ("Please file an issue", "Check the documentation", "Re-running")
 
 
 class CheckpointError(BlindkitError, ValueError):
     """A checkpoint is missing, unreadable, or not of the expected kind; names the file."""
-
-
-def _load_reason(exc: BaseException) -> str:
-    """The one useful line of a ``torch.load`` error.
-
-    With ``weights_only=True`` torch explains at length how to load the file unsafely; what
-    matters is the line saying what it refused (``Unsupported global: ...``).
-    """
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    if not lines:
-        return type(exc).__name__
-    if lines[0].startswith("Weights only load failed"):
-        for line in lines[1:]:
-            reason = (
-                line.partition("WeightsUnpickler error:")[2].strip()
-                if ("WeightsUnpickler error:" in line)
-                else line
-            )
-            if reason and not reason.startswith(_TORCH_ADVICE):
-                return f"refused by the safe loader: {reason}"
-        return "refused by the safe loader (weights_only=True)"
-    return f"{type(exc).__name__}: {lines[0]}"
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
@@ -77,12 +67,28 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
             a ``state_dict`` mapping.
     """
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
     try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
+        is_file, exists, is_dir = path.is_file(), path.exists(), path.is_dir()
+    except (OSError, ValueError) as exc:  # a name too long, a NUL byte
+        raise CheckpointError(f"cannot read checkpoint {shown(path)}: {os_reason(exc)}") from None
+    if not is_file:
+        what = (
+            "is a folder, not a checkpoint"
+            if is_dir
+            else "is not a regular file (a device or a pipe)"
+            if exists
+            else "does not exist"
+        )
+        raise CheckpointError(f"checkpoint {shown(path)} {what}")
+    try:
+        with warnings.catch_warnings():  # "weights_only Unpickler might not support ..."
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    except OSError as exc:
+        raise CheckpointError(f"cannot read checkpoint {shown(path)}: {os_reason(exc)}") from None
     except Exception as exc:
-        raise CheckpointError(f"cannot read checkpoint {path}: {_load_reason(exc)}") from None
+        reason = refusal_reason(exc, path)
+        raise CheckpointError(f"cannot read checkpoint {shown(path)}: {reason}") from None
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
         raise CheckpointError(f"{path} is not a Lightning checkpoint (no 'state_dict')")
     if not isinstance(ckpt["state_dict"], dict):
@@ -250,20 +256,27 @@ def train_size(ckpt: dict[str, Any], path: str | Path) -> tuple[int, int] | None
     :data:`TRAIN_SIZE_KEY` existed give ``None``.
 
     Raises:
-        CheckpointError: the entry is there but is not two positive integers.
+        CheckpointError: the entry is there but is not two ints in :data:`TRAIN_SIZE_RANGE`.
     """
     value = ckpt.get(TRAIN_SIZE_KEY)
     if value is None:
         return None
+    low, high = TRAIN_SIZE_RANGE
     if (
         not isinstance(value, (list, tuple))
         or len(value) != 2
-        or not all(_is_int(v) and v >= 1 for v in value)
+        or not all(_is_int(v) and low <= v <= high for v in value)
     ):
         raise CheckpointError(
-            f"{path}: '{TRAIN_SIZE_KEY}' must be [height, width], two positive ints, got {value!r}"
+            f"{shown(path)}: '{TRAIN_SIZE_KEY}' must be [height, width], two ints from {low} "
+            f"to {high}, got {_short(value)}"
         )
     return int(value[0]), int(value[1])
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def load_vqvae(
@@ -290,6 +303,7 @@ def vqvae_from_checkpoint(ckpt: dict[str, Any], path: str | Path, prefix: str = 
         CheckpointError: as :func:`load_vqvae`.
     """
     path = Path(path)
+    train_size(ckpt, path)  # a malformed size is refused by every reader, not only remove
     config = net_config(ckpt, path)
     key = NET_CONFIG_KEY if NET_CONFIG_KEY in ckpt else "hyper_parameters.net_config"
     check_net_config(config, path, key)
@@ -305,4 +319,10 @@ def vqvae_from_checkpoint(ckpt: dict[str, Any], path: str | Path, prefix: str = 
     except (RuntimeError, ValueError, TypeError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"{path}: cannot rebuild VQVAE2 from {key}: {reason}") from None
+    _SOURCES[net] = str(path)
     return net.eval()
+
+
+def source_of(net: VQVAE2) -> str | None:
+    """The checkpoint ``net`` was rebuilt from by :func:`vqvae_from_checkpoint`, for messages."""
+    return _SOURCES.get(net)

@@ -62,8 +62,10 @@ from blindkit.recipe import (
     resolve_short_names,
     validate_recipe,
 )
+from blindkit.recipe_values import check_values
 from blindkit.registry import REGISTRY
-from blindkit.tasks.last_checkpoint import last_checkpoint_path
+from blindkit.tasks.last_checkpoint import TrainingStopped, last_checkpoint_path, stopped_by
+from blindkit.tasks.run_folder import checkpoints, prepare_fit
 
 __all__ = [
     "STAGES",
@@ -72,6 +74,7 @@ __all__ = [
     "Loaded",
     "RecipeCLI",
     "Result",
+    "TrainingStopped",
     "build",
     "build_datamodule",
     "build_trainer",
@@ -147,7 +150,7 @@ def load(
         merged = merge(merged, part)
     source = " + ".join(names)
     validate_recipe(merged, source=source or "recipe", notes=notes)
-    return Loaded(parts, nested, merged, source)
+    return Loaded(parts, nested, merged, source, tuple(names[: len(parts)]))
 
 
 @dataclass
@@ -177,7 +180,8 @@ class Result:
 
     Attributes:
         stage: the stage that ran.
-        checkpoint: ``fit``: the last checkpoint written (``…/checkpoints/last.ckpt``);
+        checkpoint: ``fit``: the last checkpoint written (``…/checkpoints/last.ckpt``;
+            ``None`` when the trainer does not checkpoint: ``enable_checkpointing: false``);
             other stages: the checkpoint their weights came from (``None``: the recipe's).
         output: what the ``Trainer`` method returned (metrics of ``validate``/``test``,
             predictions of ``predict``, ``None`` for ``fit``).
@@ -227,28 +231,54 @@ def build(
 def run(built: Built) -> Result:
     """Run ``built.stage`` on the components; ``fit`` returns its last checkpoint.
 
+    ``fit`` writes its checkpoints atomically (:mod:`blindkit.tasks.atomic_checkpoint`), in a
+    run folder of its own when ``default_root_dir`` holds an earlier run
+    (:mod:`blindkit.tasks.run_folder`), and resumes from ``ckpt_path`` at the right place for
+    the new limits (:mod:`blindkit.tasks.resume_point`).
+
     Raises:
-        EngineError: ``fit`` ended without writing a checkpoint (a trainer without
-            checkpointing: read ``built.trainer`` instead).
+        TrainingStopped: a signal (``SIGTERM``, ``SIGINT``) stopped ``fit`` after a step; it
+            names the checkpoint that holds the step.
+        EngineError: ``fit`` ended without writing a checkpoint although it checkpoints.
+        blindkit.files.FileError: a checkpoint could not be written (a full disk); the
+            previous checkpoint is left as it was.
     """
     retain_freed_memory()  # training steps reuse freed pages (blindkit.allocator)
     kwargs = dict(built.kwargs)
     if built.datamodule is not None:
         kwargs["datamodule"] = built.datamodule
-    output = getattr(built.trainer, built.stage)(built.model, **kwargs)
+    if built.stage == "fit":
+        prepare_fit(built.trainer)
+    try:
+        output = getattr(built.trainer, built.stage)(built.model, **kwargs)
+    except SystemExit as exc:  # SIGTERMException, or Lightning's exit after a KeyboardInterrupt
+        name = stopped_by(built.trainer) if built.stage == "fit" else None
+        if name is None and built.stage == "fit" and isinstance(exc.__context__, KeyboardInterrupt):
+            name = "SIGINT"  # Ctrl-C before the first step, or a KeyboardInterrupt raised in code
+        if name is None:
+            raise
+        raise TrainingStopped(name, built.trainer.global_step, _written(built.trainer)) from exc
     if built.stage != "fit":
         ckpt = built.kwargs.get("ckpt_path")
         return Result(built.stage, None if ckpt is None else Path(ckpt), output)
-    last = last_checkpoint_path(built.trainer)
-    if last is None or not last.is_file():
-        best = getattr(built.trainer.checkpoint_callback, "best_model_path", "")
-        if not best:
-            raise EngineError(
-                f"training ended at step {built.trainer.global_step} without a checkpoint "
-                "(trainer.enable_checkpointing is off?)"
-            )
-        last = Path(best)
+    if not checkpoints(built.trainer):
+        return Result("fit", None, output)  # the user turned checkpointing off
+    last = _written(built.trainer)
+    if last is None:
+        raise EngineError(
+            f"training ended at step {built.trainer.global_step} without a checkpoint "
+            "(no training batches?)"
+        )
     return Result("fit", last, output)
+
+
+def _written(trainer: pl.Trainer) -> Path | None:
+    """The checkpoint ``fit`` left: ``last.ckpt``, else the best one (``None``: none)."""
+    last = last_checkpoint_path(trainer)
+    if last is not None and last.is_file():
+        return last
+    best = getattr(trainer.checkpoint_callback, "best_model_path", "")
+    return Path(best) if best and Path(best).is_file() else None
 
 
 def fit(recipes: Recipes, overrides: Mapping[str, Any] | None = None, **kwargs: Any) -> Path:
@@ -256,10 +286,16 @@ def fit(recipes: Recipes, overrides: Mapping[str, Any] | None = None, **kwargs: 
 
     Raises:
         RecipeError: see :func:`load`.
-        EngineError: see :func:`build` and :func:`run`.
+        EngineError: see :func:`build` and :func:`run`; also a recipe that turns
+            checkpointing off (``trainer.enable_checkpointing: false``): this needs one.
+        TrainingStopped: see :func:`run`.
     """
     result = run(build(recipes, overrides, stage="fit", **kwargs))
-    assert result.checkpoint is not None  # run raises otherwise
+    if result.checkpoint is None:
+        raise EngineError(
+            "trainer.enable_checkpointing: false, but this run needs the checkpoint it trains "
+            "(turn checkpointing on)"
+        )
     return result.checkpoint
 
 
@@ -277,6 +313,7 @@ def _section(
         for part in parts:
             cfg = parser.parse_object(part, namespace=cfg, _skip_validation=True)
         cfg = parser.parse_object({}, namespace=cfg)
+        check_values(cfg.as_dict(), loaded.origins())
         return parser.instantiate_classes(cfg)[section]
     except ParseFailure as exc:
         raise RecipeError(f"{where}: {section}: {exc}") from exc

@@ -18,9 +18,11 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 from blindkit.checkpoint import CheckpointError
 from blindkit.error_lines import build_error, parser_line, split_key
 from blindkit.errors import BlindkitError
+from blindkit.recipe_values import Origins, check_values
 from blindkit.registry import REGISTRY
 from blindkit.resume import ResumeCheckpoint, check_weights, read_resume_checkpoint
 from blindkit.tasks.last_checkpoint import ensure_last_checkpoint
+from blindkit.tasks.run_folder import RunConfig
 from blindkit.trust import import_refusal, looks_importable
 
 __all__ = ["CLASS_KEYS", "EngineError", "Loaded", "ParseFailure", "RecipeCLI", "RecipeParser"]
@@ -53,12 +55,21 @@ class Loaded:
         overrides: the overrides as one nested fragment (applied after ``parts``).
         merged: ``parts`` and ``overrides`` merged (what the key checks and messages see).
         source: the recipes' names joined by ``+``, for messages.
+        names: each part's name (as long as ``parts``), for the origin of a value.
     """
 
     parts: list[dict[str, Any]]
     overrides: dict[str, Any]
     merged: dict[str, Any]
     source: str
+    names: tuple[str, ...] = ()
+
+    def origins(self, args: Sequence[str] = ()) -> Origins:
+        """Where each value came from: the parts, the overrides, then ``args`` (flags)."""
+        names = [*self.names, *[self.source] * (len(self.parts) - len(self.names))]
+        return Origins(
+            [*self.parts, self.overrides], [*names[: len(self.parts)], "overrides"], args
+        )
 
     def where(self, key: str | None) -> str:
         """``SOURCE: `` when ``key`` is set by the recipes or overrides, else ``""``."""
@@ -137,6 +148,7 @@ class RecipeCLI(LightningCLI):
         self.loaded = loaded
         self.stage = stage
         self.method_args: list[str] = []
+        kwargs.setdefault("save_config_callback", RunConfig)  # config.yaml in the run's folder
         kwargs.setdefault("save_config_kwargs", {"overwrite": True})
         kwargs.setdefault("parser_class", RecipeParser)
         prog = f"blindkit {stage}" if stage else "blindkit"
@@ -161,8 +173,12 @@ class RecipeCLI(LightningCLI):
     def parse_arguments(self, parser: LightningArgumentParser, args: Any) -> None:
         """Each recipe in order, then the overrides, then ``args`` (the command line).
 
+        The composed configuration is then checked value by value
+        (:func:`blindkit.recipe_values.check_values`), whatever wrote each value.
+
         Raises:
-            EngineError: the parser's error, naming the recipe and the key.
+            EngineError: the parser's error, naming the recipe (or the flag) and the key.
+            ValueRefused: a value out of its range, naming the key and where it came from.
         """
         try:
             cfg = None
@@ -172,7 +188,11 @@ class RecipeCLI(LightningCLI):
             self.config = parser.parse_args(list(args), namespace=cfg)
         except ParseFailure as exc:
             message = str(exc).removeprefix('Parser key "config": ')
-            raise EngineError(self.loaded.where(split_key(message)[1]) + message) from exc
+            key = split_key(message)[1]
+            origin = self.loaded.origins(list(args)).flag(key) if key else None
+            where = f"{origin}: " if origin else self.loaded.where(key)
+            raise EngineError(where + message) from exc
+        check_values(self.config.as_dict(), self.loaded.origins(list(args)))
 
     def _parse_ckpt_path(self) -> None:
         """Check ``ckpt_path`` instead of parsing its hyper-parameters into the model.

@@ -18,13 +18,51 @@ from __future__ import annotations
 
 import re
 
-__all__ = ["build_error", "first_line", "join_key", "parser_line", "root_cause", "split_key"]
+__all__ = [
+    "MAX_LINE",
+    "build_error",
+    "elide",
+    "first_line",
+    "join_key",
+    "parser_line",
+    "root_cause",
+    "short_line",
+    "shown_value",
+    "split_key",
+]
 
 _KEY = re.compile(r"""^\s*Parser key ["']([^"']*)["']:\s*(.*)$""")
 _AT = re.compile(r"^(.*) \(at ([^()\s]+)\)$")
 _EXPECTED = re.compile(r"^Expected a (.+?)\. Got value: (.*)$")
 _CLASS = re.compile(r"<class '([^']+)'>")
 _LIMIT = 60
+
+
+#: The longest error line blindkit prints (characters); longer lines are elided.
+MAX_LINE = 300
+
+#: Characters of a long value kept in a message.
+_KEEP = 40
+
+
+def elide(text: str, keep: int = _KEEP) -> str:
+    """``text`` itself when short, else its start, ``…`` and its length.
+
+    Example:
+        >>> elide("a" * 20_000_000)
+        'aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa… (20,000,000 characters)'
+    """
+    text = str(text)
+    if len(text) <= keep + 20:
+        return text
+    return f"{text[:keep]}… ({len(text):,} characters)"
+
+
+def shown_value(value: object, keep: int = _KEEP) -> str:
+    """``repr(value)`` for a message, a long string as ``'aaaa…' (N characters)``."""
+    if isinstance(value, str) and len(value) > keep + 20:
+        return f"{value[:keep]!r}"[:-1] + f"…' ({len(value):,} characters)"
+    return elide(repr(value), keep)
 
 
 def _type_name(text: str) -> str:
@@ -98,8 +136,12 @@ def parser_line(message: str) -> str:
     """The most specific line of a jsonargparse error, as ``MESSAGE (at KEY)``.
 
     Union-typed keys name the types they accept; an error inside a component's arguments
-    names the full dotted key.
+    names the full dotted key. Long values are elided (:func:`short_line`).
     """
+    return short_line(_parser_line(message))
+
+
+def _parser_line(message: str) -> str:
     raw = [ln.strip() for ln in str(message).splitlines() if ln.strip()]
     if not raw:
         return "invalid arguments"
@@ -190,7 +232,18 @@ def build_error(exc: BaseException) -> str:
 
 
 def first_line(exc: BaseException) -> str:
-    """``Type: first line`` of an exception's message (``Type`` alone when it has none)."""
+    """``Type: first line`` of an exception's message (``Type`` alone when it has none).
+
+    Long words of it (a value a library repeats in full) are elided (:func:`short_line`).
+    """
     lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
     name = type(exc).__name__
-    return f"{name}: {lines[0]}" if lines else name
+    return short_line(f"{name}: {lines[0]}") if lines else name
+
+
+_LONG_WORD = re.compile(r"\S{400,}")  # a word this long is a value, not a path
+
+
+def short_line(line: str) -> str:
+    """``line`` with every word longer than a value may be shown elided (:func:`elide`)."""
+    return _LONG_WORD.sub(lambda m: elide(m.group(0)), line)

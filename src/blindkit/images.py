@@ -1,14 +1,21 @@
-"""Writing images: PNG files and image grids (OpenCV; no PIL needed).
+r"""Writing images: PNG files and image grids (OpenCV; no PIL needed).
 
 The one home of image output. Tensors are float ``(C, H, W)`` in ``[0, 1]``, RGB; arrays
 handed to :func:`write_uint8` are already 8-bit in OpenCV's channel order (BGR). Reading
 image files lives in :mod:`blindkit.data.io`.
+
+OpenCV never sees a path: :func:`encode` makes the file's bytes in memory
+(``cv2.imencode``) and :func:`blindkit.files.write_bytes` writes them (any name the OS takes,
+atomic, the OS's reason on failure). Internal writers into fresh folders (staging folders,
+logs) replace by default; commands pass ``overwrite=args.overwrite``.
 
 Example:
     >>> import torch
     >>> grid = make_grid(torch.rand(6, 3, 8, 8), nrow=3)
     >>> tuple(grid.shape)
     (3, 22, 32)
+    >>> encode(np.zeros((2, 2), np.uint8), ".png")[:4]
+    b'\x89PNG'
 """
 
 from __future__ import annotations
@@ -21,7 +28,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["make_grid", "to_uint8", "write_png", "write_uint8"]
+from blindkit.files import FileError, PathLike, check_new, shown, write_bytes
+
+__all__ = ["encode", "make_grid", "to_uint8", "write_png", "write_uint8"]
 
 
 def to_uint8(x: Tensor) -> np.ndarray:
@@ -35,34 +44,68 @@ def to_uint8(x: Tensor) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
-def write_uint8(path: str | os.PathLike[str], pixels: np.ndarray) -> Path:
+def encode(pixels: np.ndarray, suffix: str, name: PathLike | None = None) -> bytes:
+    """The bytes of an image file of format ``suffix`` (``.png``) holding ``pixels``.
+
+    Args:
+        pixels: ``(H, W[, C])`` uint8 (or uint16) in OpenCV's channel order.
+        suffix: the file name's suffix; it picks the format.
+        name: the file, for the message.
+
+    Raises:
+        FileError: OpenCV has no writer for ``suffix`` or cannot encode ``pixels``.
+    """
+    what = shown(name) if name is not None else f"a {suffix or 'suffix-less'} image"
+    ext = suffix.lower()
+    if not ext.startswith(".") or len(ext) < 2 or not ext.isascii() or not ext[1:].isalnum():
+        raise FileError(f"cannot write {what}: no image format for the suffix {shown(suffix)!r}")
+    try:
+        ok, buf = cv2.imencode(ext, pixels)
+    except cv2.error as exc:  # e.g. a suffix OpenCV has no writer for
+        why = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "OpenCV error")
+        raise FileError(f"cannot write {what}: {why}") from None
+    if not ok:
+        raise FileError(f"cannot write {what}: OpenCV cannot encode it as {ext}")
+    return buf.tobytes()
+
+
+def write_uint8(
+    path: PathLike, pixels: np.ndarray, *, overwrite: bool = True, option: str = "--overwrite"
+) -> Path:
     """Write ``(H, W[, C])`` uint8 pixels in OpenCV's channel order; returns the path.
 
     The format follows the file name's suffix (``.png``); missing parent folders are made.
+    The file is encoded in memory and written atomically (:func:`blindkit.files.write_bytes`).
+
+    Args:
+        path: the file, any name the OS takes (str or bytes).
+        pixels: the image.
+        overwrite: replace an existing file (the default, for writers into fresh folders);
+            ``False`` refuses it, naming ``option``.
+        option: the flag named in a refusal.
 
     Raises:
-        OSError: naming the file, when it cannot be written.
+        FileError: (an ``OSError``) naming the file: it exists and ``overwrite`` is off, the
+            suffix has no encoder, or the OS refused the write (its reason kept).
     """
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        written = cv2.imwrite(str(p), pixels)
-    except cv2.error as exc:  # e.g. a suffix OpenCV has no writer for
-        why = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), "OpenCV error")
-        raise OSError(f"cannot write {p}: {why}") from None
-    if not written:
-        raise OSError(f"cannot write {p}")
-    return p
+    p = check_new(path, overwrite, option)
+    data = encode(pixels, p.suffix, p)
+    return write_bytes(p, data, overwrite=overwrite, option=option)
 
 
-def write_png(path: str | os.PathLike[str], x: Tensor) -> Path:
-    """Write ``(C, H, W)`` float in ``[0, 1]`` (C in 1, 3, 4) as an 8-bit PNG; returns the path."""
-    p = Path(path)
+def write_png(
+    path: PathLike, x: Tensor, *, overwrite: bool = True, option: str = "--overwrite"
+) -> Path:
+    """Write ``(C, H, W)`` float in ``[0, 1]`` (C in 1, 3, 4) as an 8-bit PNG; returns the path.
+
+    ``overwrite`` and ``option`` are those of :func:`write_uint8`.
+    """
+    p = Path(os.fsdecode(path))
     if x.ndim != 3 or x.shape[0] not in (1, 3, 4):
         raise ValueError(
-            f"write_png({p}): expected (C, H, W) with C in 1, 3, 4, got {tuple(x.shape)}"
+            f"write_png({shown(p)}): expected (C, H, W) with C in 1, 3, 4, got {tuple(x.shape)}"
         )
-    return write_uint8(p, to_uint8(x))
+    return write_uint8(p, to_uint8(x), overwrite=overwrite, option=option)
 
 
 def make_grid(images: Tensor, nrow: int, pad: int = 2) -> Tensor:

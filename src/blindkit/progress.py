@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import os
 import sys
-from typing import IO, Any
+from collections.abc import Iterable
+from typing import IO, Any, TypeVar
 
 from tqdm import tqdm
 
@@ -31,6 +32,8 @@ __all__ = ["LOG_INTERVAL_S", "PROGRESS_ENV", "ProgressError", "bar", "is_termina
 
 #: The environment variable that picks the training progress output (auto, bar, lines).
 PROGRESS_ENV = "BLINDKIT_PROGRESS"
+
+T = TypeVar("T")
 
 #: Seconds between two progress lines (or redraws) when stderr is not a terminal.
 LOG_INTERVAL_S = 30.0
@@ -50,18 +53,19 @@ def is_terminal(stream: IO[str] | None = None) -> bool:
 
 
 def bar(
+    iterable: Iterable[T] | None = None,
     total: float | None = None,
     desc: str = "",
     disable: bool = False,
     file: IO[str] | None = None,
     **kwargs: Any,
-) -> tqdm[Any]:
+) -> tqdm[T]:
     """A ``tqdm`` bar on stderr that redraws rarely (every 30 s) when that is not a terminal."""
     out = sys.stderr if file is None else file
     if not is_terminal(out):
         kwargs.setdefault("mininterval", LOG_INTERVAL_S)
         kwargs.setdefault("maxinterval", LOG_INTERVAL_S * 4)
-    return tqdm(total=total, desc=desc, disable=disable, file=out, **kwargs)
+    return tqdm(iterable, total=total, desc=desc, disable=disable, file=out, **kwargs)
 
 
 def lines_wanted() -> bool:

@@ -22,15 +22,13 @@ from __future__ import annotations
 import difflib
 import importlib
 import inspect
-import math
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from blindkit.recipe_yaml import RecipeError, RecipeLoader, check_structure, yaml_reason
+from blindkit.error_lines import shown_value
+from blindkit.recipe_yaml import RecipeError, check_structure, read_recipe_yaml
 from blindkit.registry import REGISTRY
 from blindkit.trust import import_refusal, looks_importable
 
@@ -80,6 +78,14 @@ def list_recipes() -> list[str]:
     return sorted(out)
 
 
+def _is_file(path: Any) -> bool:
+    """``path.is_file()``; a name the OS refuses (too long, a NUL byte) is no file."""
+    try:
+        return bool(path.is_file())
+    except (OSError, ValueError):
+        return False
+
+
 def find_recipe(name_or_path: str | Path) -> Path:
     """A file path, or the shipped recipe of that name (with or without ``.yaml``).
 
@@ -87,11 +93,11 @@ def find_recipe(name_or_path: str | Path) -> Path:
         RecipeError: neither a file nor a shipped recipe; lists close names.
     """
     p = Path(name_or_path).expanduser()
-    if p.is_file():
+    if _is_file(p):
         return p
     name = str(name_or_path).removesuffix(".yaml")
     candidate = _recipe_root().joinpath(*f"{name}.yaml".split("/"))
-    if candidate.is_file():
+    if _is_file(candidate):
         return Path(str(candidate))
     names = list_recipes()
     by_base = [n for n in names if n.rsplit("/", 1)[-1] == name]
@@ -101,8 +107,13 @@ def find_recipe(name_or_path: str | Path) -> Path:
     close = difflib.get_close_matches(name, names, n=3) or [
         bases[b] for b in difflib.get_close_matches(name, list(bases), n=3)
     ]
-    hint = f"; did you mean {', '.join(close)}?" if close else f"; shipped: {', '.join(names)}"
-    raise RecipeError(f"no recipe file or shipped recipe named {name_or_path!r}{hint}")
+    shipped = f"; shipped: {', '.join(names)}"
+    if len(shipped) > 160:  # the whole list would make a long line
+        shipped = f"; {len(names)} recipes are shipped (blindkit recipe list)"
+    hint = f"; did you mean {', '.join(close)}?" if close else shipped
+    raise RecipeError(
+        f"no recipe file or shipped recipe named {shown_value(str(name_or_path))}{hint}"
+    )
 
 
 def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[str, Any]:
@@ -119,14 +130,7 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
             :mod:`blindkit.trust` does not allow.
     """
     path = find_recipe(name_or_path)
-    try:
-        data = yaml.load(path.read_text(encoding="utf-8"), Loader=RecipeLoader)
-    except UnicodeDecodeError as exc:
-        raise RecipeError(
-            f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason}); save it as UTF-8"
-        ) from None
-    except yaml.YAMLError as exc:
-        raise RecipeError(f"{path}: not valid YAML: {yaml_reason(exc)}") from None
+    data = read_recipe_yaml(path)
     if data is None:
         raise RecipeError(f"{path}: the recipe is empty (it needs at least '{VERSION_KEY}: 1')")
     if not isinstance(data, dict):
@@ -135,7 +139,7 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
     version = data.pop(VERSION_KEY, RECIPE_VERSION)
     if type(version) is not int or version != RECIPE_VERSION:  # True == 1 in Python
         raise RecipeError(
-            f"{path}: {VERSION_KEY}: {version!r} is not supported; this blindkit reads version "
+            f"{path}: {VERSION_KEY}: {shown_value(version)} is not supported; this blindkit reads version "
             f"{RECIPE_VERSION}"
         )
     parts = data.pop(COMPOSE_KEY, None)
@@ -151,7 +155,7 @@ def load_recipe(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict
     for part in parts:
         local = path.parent / part
         local_yaml = path.parent / f"{part}.yaml"
-        target = local if local.is_file() else local_yaml if local_yaml.is_file() else None
+        target = local if _is_file(local) else local_yaml if _is_file(local_yaml) else None
         try:
             found = target or find_recipe(part)
         except RecipeError as exc:
@@ -213,7 +217,9 @@ def _resolve_class(class_path: str, where: str, source: str) -> Any:
     names = sorted({e.name for e in REGISTRY.list()} | {e.obj.__name__ for e in REGISTRY.list()})
     close = difflib.get_close_matches(class_path, names, n=3)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
-    raise RecipeError(f"{source}: {where}.class_path: cannot import {class_path!r}{hint}")
+    raise RecipeError(
+        f"{source}: {where}.class_path: cannot import {shown_value(class_path)}{hint}"
+    )
 
 
 def _check_keys(keys: list[str], valid: list[str], where: str, source: str, owner: str) -> None:
@@ -263,37 +269,8 @@ def _validate_class_node(
             source,
             f"{cls.__module__}.{cls.__qualname__}",
         )
-    _check_ranges(cls, init_args, f"{where}.init_args", source)
     for k, v in init_args.items():
         _validate_value(v, f"{where}.init_args.{k}", source, notes)
-
-
-#: Init arguments checked by range wherever they appear (before anything is built):
-#: name -> the lowest value allowed.
-LOWEST: dict[str, float] = {
-    "batch_size": 1,
-    "num_workers": 0,
-    "omega": 0.0,
-    "gamma_q": 0.0,
-    "gamma_o": 0.0,
-}
-
-
-def _check_ranges(cls: Any, init_args: Mapping[str, Any], where: str, source: str) -> None:
-    from blindkit.checkpoint import CheckpointError, check_net_config
-    from blindkit.models.vqvae2 import VQVAE2
-
-    if cls is VQVAE2:  # the same checks as a checkpoint's network sizes
-        try:
-            check_net_config(dict(init_args), source, where)
-        except CheckpointError as exc:
-            raise RecipeError(str(exc)) from None
-    for key, low in LOWEST.items():
-        value = init_args.get(key)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise RecipeError(f"{source}: {where}.{key}: must be a finite number, got {value!r}")
-        if isinstance(value, (int, float)) and not isinstance(value, bool) and value < low:
-            raise RecipeError(f"{source}: {where}.{key}: must be at least {low:g}, got {value!r}")
 
 
 def _validate_value(v: Any, where: str, source: str, notes: list[str] | None = None) -> None:

@@ -7,13 +7,17 @@
 2. the types, through the same LightningCLI parser as ``blindkit fit``
    (:class:`~blindkit.engine.RecipeCLI`, its components built on the meta device). A fragment without a ``model`` or ``data`` (``trainer/cpu``) has each of its
    sections parsed on its own;
-3. the paths that must exist: init arguments named in :data:`PATH_ARGS` (relative paths are
+3. the values (:func:`blindkit.recipe_values.check_values`: finiteness and ranges of every
+   number that reaches the optimiser, trainer, objective or data, seeds), then the paths that
+   must exist: init arguments named in :data:`PATH_ARGS` (relative paths are
    taken from the working directory, as ``blindkit fit`` would) and ``ckpt_path``;
 4. every source's own sample check (:meth:`blindkit.data.Source.check`: a mask folder opens
    :data:`SAMPLE_FILES` masks for their names, encodings and sizes), then the class set against
    the categories each source lists (:meth:`blindkit.data.Source.list_categories`: a COCO
    annotation file's ``categories``, a mask folder's file names, a plugin's own list), with the
-   list of categories in the error. Sources that list none are checked at setup.
+   list of categories in the error. Sources that list none are checked at setup. A mask
+   folder whose sampled masks are all zero is refused, and so is a ``background_sources``
+   name that names no source.
 
 Every problem is a :class:`~blindkit.recipe.RecipeError` with one line naming the recipe and
 the dotted key.
@@ -37,8 +41,10 @@ import lightning.pytorch as pl
 from lightning.pytorch.cli import LightningArgumentParser
 
 from blindkit.engine import EngineError, Loaded, RecipeCLI, load
-from blindkit.error_lines import build_error, parser_line
+from blindkit.error_lines import build_error, parser_line, shown_value
+from blindkit.files import os_reason
 from blindkit.recipe import RecipeError, _resolve_class
+from blindkit.recipe_values import ValueRefused, check_values
 
 __all__ = ["PATH_ARGS", "SAMPLE_FILES", "check_recipe"]
 
@@ -92,9 +98,10 @@ class _ParseOnly(RecipeCLI):
         """Nothing was built for real: no checkpoint callback to set up."""
 
 
-def _parse_with_cli(config: Mapping[str, Any]) -> None:
+def _parse_with_cli(config: Mapping[str, Any], source: str) -> None:
     """Parse (and build on the meta device) through the engine's LightningCLI, as ``fit`` does."""
-    loaded = Loaded([dict(config)], {}, dict(config), "")  # the caller names the recipe
+    # The caller names the recipe in parser errors; value checks name it themselves.
+    loaded = Loaded([dict(config)], {}, dict(config), "", (source,))
     try:
         _ParseOnly(loaded, None, save_config_callback=None, seed_everything_default=False)
     except EngineError as exc:
@@ -136,13 +143,17 @@ def _check_path(value: Any, kind: str, where: str, source: str) -> None:
     if not isinstance(value, (str, os.PathLike)):
         return
     p = Path(value).expanduser()
-    ok = p.is_file() if kind == "file" else p.is_dir()
+    try:
+        ok = p.is_file() if kind == "file" else p.is_dir()
+        found = " but is a folder" if kind == "file" and p.is_dir() else ""
+        found = found or (" but is a file" if kind == "dir" and p.is_file() else "")
+    except (OSError, ValueError) as exc:  # too long a name, a NUL byte...
+        ok, found = False, f" ({os_reason(exc)})"
     if not ok:
         what = "file" if kind == "file" else "folder"
         base = "" if p.is_absolute() else f" (relative to {Path.cwd()})"
-        found = " but is a folder" if kind == "file" and p.is_dir() else ""
-        found = found or (" but is a file" if kind == "dir" and p.is_file() else "")
-        raise RecipeError(f"{source}: {where}: {what} {str(value)!r} does not exist{base}{found}")
+        shown_path = shown_value(os.fsdecode(value))
+        raise RecipeError(f"{source}: {where}: {what} {shown_path} does not exist{base}{found}")
 
 
 def _check_paths(config: Mapping[str, Any], source: str) -> None:
@@ -201,6 +212,32 @@ def _source_categories(src: Any, ann_where: str, source: str) -> tuple[list[str]
     return None if names is None else (list(names), f"{src.name}: {', '.join(names)}")
 
 
+def _check_masks_mark_something(src: Any, where: str, source: str) -> None:
+    """Refuse a mask folder whose sampled masks are all zero (no object in any of them).
+
+    Opens the first :data:`SAMPLE_FILES` mask PNGs with the public reader
+    (:func:`blindkit.data.masks.read_mask_labels`); a few empty masks are allowed.
+    """
+    from blindkit.data.errors import DataError
+    from blindkit.data.folders import MaskFolder, list_images
+    from blindkit.data.masks import read_mask_labels
+    from blindkit.files import shown
+
+    if not isinstance(src, MaskFolder):
+        return
+    try:
+        files = list_images(src.mask_dir, recursive=True, suffixes=(".png",))[:SAMPLE_FILES]
+        if not files or any(int(read_mask_labels(f, src.encoding).max()) > 0 for f in files):
+            return
+    except DataError:  # a broken mask is the source check's to name (or setup's)
+        return
+    raise RecipeError(
+        f"{source}: {where}: the {len(files)} masks opened ({shown(files[0])}"
+        f"{', ...' if len(files) > 1 else ''}) are all zero: they mark no object; "
+        "a mask marks its object with non-zero pixels"
+    )
+
+
 def _check_class_names(config: Mapping[str, Any], source: str) -> None:
     from blindkit.data.class_sets import ClassSet
     from blindkit.data.errors import ClassSetError
@@ -240,6 +277,7 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
             if problems:
                 more = f" (and {len(problems) - 1} more problems)" if len(problems) > 1 else ""
                 raise RecipeError(f"{source}: {key}: {problems[0]}{more}")
+            _check_masks_mark_something(src, f"{key}.init_args.mask_dir", source)
             if isinstance(src, ImageFolder):  # backgrounds only: no classes
                 continue
             listed = _source_categories(src, f"{key}.init_args", source)
@@ -258,7 +296,7 @@ def _check_class_names(config: Mapping[str, Any], source: str) -> None:
                 if name not in src_names:
                     raise RecipeError(
                         f"{source}: {where}.init_args.background_sources[{j}]: no source is "
-                        f"named {name!r}; the sources are {', '.join(sorted(src_names))}"
+                        f"named {shown_value(name)}; the sources are {', '.join(sorted(src_names))}"
                     )
         if not listings or unchecked:
             continue  # a class may live in a source whose classes are only known at setup
@@ -285,18 +323,24 @@ def check_recipe(recipes: Sequence[str | Path]) -> list[str]:
     """
     source = " + ".join(str(r) for r in recipes)
     notes: list[str] = []
-    merged = load(recipes, notes=notes).merged
+    loaded = load(recipes, notes=notes)
+    merged = loaded.merged
+    check_values(merged, loaded.origins())
     seed = merged.get("seed_everything")
     if seed is not None and not isinstance(seed, (bool, int)):
-        raise RecipeError(f"{source}: seed_everything: expected an int or a bool, got {seed!r}")
+        raise RecipeError(
+            f"{source}: seed_everything: expected an int or a bool, got {shown_value(seed)}"
+        )
     # Parsed on a copy (jsonargparse edits what it parses); no seeding as a side effect.
     skip = (*_SUBCOMMAND_KEYS, "seed_everything")
     parseable = copy.deepcopy({k: v for k, v in merged.items() if k not in skip})
     try:
         if "model" in merged and "data" in merged:
-            _parse_with_cli(parseable)
+            _parse_with_cli(parseable, source)
         else:
             _parse_sections(parseable)
+    except ValueRefused:
+        raise
     except RecipeError as exc:
         raise RecipeError(f"{source}: {exc}") from None
     _check_paths(merged, source)

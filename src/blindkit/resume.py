@@ -25,10 +25,22 @@ from blindkit.checkpoint import (
     CheckpointError,
     listed,
     load_checkpoint,
+    train_size,
     weight_mismatch,
 )
+from blindkit.files import shown
 
-__all__ = ["ResumeCheckpoint", "check_weights", "read_resume_checkpoint"]
+__all__ = [
+    "RNG_KEY",
+    "ResumeCheckpoint",
+    "check_rng_states",
+    "check_weights",
+    "read_resume_checkpoint",
+]
+
+#: Where a blindkit task saves its RNG states (``torch``, and ``cuda`` where CUDA ran); its
+#: ``on_load_checkpoint`` restores them. Lightning itself restores no RNG state.
+RNG_KEY = "blindkit_rng"
 
 #: ``ckpt_path`` values that Lightning resolves itself (no file to check).
 LIGHTNING_CKPT_NAMES = ("last", "best", "hpc")
@@ -84,6 +96,54 @@ def _short(value: Any, limit: int = 40) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _rng_problem(state: Any) -> str | None:
+    """Why ``state`` is not a CPU generator state (``None``: it is one)."""
+    if not isinstance(state, torch.Tensor) or state.dtype != torch.uint8 or state.ndim != 1:
+        what = (
+            f"a {state.dtype} tensor of shape {list(state.shape)}"
+            if isinstance(state, torch.Tensor)
+            else f"a {type(state).__name__}"
+        )
+        return f"must be an RNG state (a uint8 tensor of torch.get_rng_state()), got {what}"
+    if state.device.type == "cpu":
+        try:  # a generator of its own: the process's RNG is not touched
+            torch.Generator().set_state(state)
+        except (RuntimeError, ValueError) as exc:
+            line = str(exc).strip().splitlines()
+            return f"is not a valid RNG state ({line[0] if line else type(exc).__name__})"
+    return None
+
+
+def check_rng_states(ckpt: dict[str, Any], path: str) -> None:
+    """Refuse, before training, RNG states that the task's ``on_load_checkpoint`` cannot set.
+
+    Raises:
+        CheckpointError: names the file and the key (``blindkit_rng.torch``).
+    """
+    rng = ckpt.get(RNG_KEY)
+    if rng is None:
+        return
+    if not isinstance(rng, dict):
+        raise CheckpointError(
+            f"{shown(path)}: '{RNG_KEY}' must be a mapping of RNG states (torch, cuda), got "
+            f"a {type(rng).__name__}"
+        )
+    if not rng:
+        return
+    states = [("torch", rng.get("torch"))]
+    cuda = rng.get("cuda", [])
+    if not isinstance(cuda, (list, tuple)):
+        raise CheckpointError(
+            f"{shown(path)}: '{RNG_KEY}.cuda' must be a list of RNG states, got a "
+            f"{type(cuda).__name__}"
+        )
+    states += [(f"cuda[{i}]", s) for i, s in enumerate(cuda)]
+    for key, state in states:
+        problem = _rng_problem(state)
+        if problem is not None:
+            raise CheckpointError(f"{shown(path)}: '{RNG_KEY}.{key}' {problem}")
+
+
 def read_resume_checkpoint(
     path: str, model: Namespace | None, note: Callable[[str], None] | None = None
 ) -> ResumeCheckpoint | None:
@@ -101,12 +161,14 @@ def read_resume_checkpoint(
 
     Raises:
         CheckpointError: the file is missing or unreadable, its ``hyper_parameters`` are not
-            a mapping, there is no recipe model, or the checkpoint was written by another
-            model class.
+            a mapping, its training size or RNG states are malformed, there is no recipe
+            model, or the checkpoint was written by another model class.
     """
     if path in LIGHTNING_CKPT_NAMES or path.startswith("registry"):
         return None
     ckpt = load_checkpoint(path)
+    train_size(ckpt, path)  # read back by the task's on_load_checkpoint
+    check_rng_states(ckpt, path)
     hparams = ckpt.get("hyper_parameters") or {}  # a mapping: load_checkpoint checks
     saved = hparams.get("_class_path")
     if model is None or not getattr(model, "class_path", None):

@@ -27,6 +27,7 @@ import importlib.util
 import re
 from pathlib import Path
 
+from blindkit.error_lines import shown_value
 from blindkit.registry import REGISTRY
 
 __all__ = ["TRUSTED_ROOTS", "allow_import", "allowed_modules", "import_refusal", "looks_importable"]
@@ -65,8 +66,11 @@ def looks_importable(value: str) -> bool:
     """
     if not _DOTTED.match(value) or value.rsplit(".", 1)[-1].lower() in _FILE_SUFFIXES:
         return False
-    if Path(value).exists():
-        return False
+    try:
+        if Path(value).exists():
+            return False
+    except (OSError, ValueError):  # too long for a file name, or a NUL: not a file either
+        pass
     try:  # a top-level spec search reads no module code
         return importlib.util.find_spec(value.split(".")[0]) is not None
     except (ImportError, ValueError):
@@ -83,7 +87,7 @@ def import_refusal(path: str) -> str | None:
         return None
     root = path.split(".")[0]
     return (
-        f"{path!r} is not imported: a recipe may import only registered components, "
+        f"{shown_value(path)} is not imported: a recipe may import only registered components, "
         f"{', '.join(m + '.*' for m in TRUSTED_ROOTS)} and plugins; load its plugin with "
         f"--plugins PATH or allow it with --allow-import {root}"
     )

@@ -140,7 +140,7 @@ def test_unreadable_files_keep_one_line_of_torch(tmp_path: Path, content: str) -
     message = _error(path)
     assert "weights_only` set to `False`" not in message and "trusted source" not in message
     if content == "pickle":
-        assert "refused by the safe loader: Trying to load unsupported GLOBAL" in message
+        assert "refused by the safe loader: the checkpoint holds a callable (posix.system) in payload" in message
     elif content == "garbage":
         assert "refused by the safe loader" in message
     else:

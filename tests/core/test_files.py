@@ -107,3 +107,18 @@ def test_written_files_have_ordinary_permissions(tmp_path: Path) -> None:
     mask = os.umask(0)
     os.umask(mask)
     assert p.stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_stdout_of_the_command_line_prints_any_name() -> None:
+    """A strict UTF-8 stdout would raise on a non-UTF-8 name; the CLI makes it escape instead."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os; from blindkit.cli import _printable_streams; "
+        "_printable_streams(); print(os.fsdecode(b'caf\\xe9'))"
+    )
+    env = {**os.environ, "PYTHONIOENCODING": "utf-8:strict"}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, env=env, check=False)
+    assert proc.returncode == 0, proc.stderr.decode()
+    assert proc.stdout == b"caf\\udce9\n"

@@ -67,6 +67,23 @@ def _payload_in_torch(ckpt: dict[str, Any], path: Path) -> None:
     torch.save(c, path)
 
 
+class _Exec:
+    """An ``exec`` payload, as a tampered callback state would hold it."""
+
+    marker = ""
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (exec, (f"open({self.marker!r}, 'w').close()",))
+
+
+def _exec_in_callbacks(ckpt: dict[str, Any], path: Path) -> None:
+    p = _Exec()
+    p.marker = str(path.parent / "PWNED")
+    c = copy.deepcopy(ckpt)
+    c["callbacks"] = {"ModelCheckpoint": {"hook": p}}
+    torch.save(c, path)
+
+
 def _set(key: str, value: Any) -> Callable[[dict[str, Any]], None]:
     def edit(c: dict[str, Any]) -> None:
         c[NET_KEY][key] = value
@@ -92,6 +109,7 @@ CASES: dict[str, tuple[Callable[[dict[str, Any], Path], None], str]] = {
     "truncated": (_truncated, ""),
     "pickle-payload": (_payload, ""),
     "payload-in-hparams": (_payload_in_torch, ""),
+    "exec-in-callbacks": (_exec_in_callbacks, "builtins.exec) in callbacks.ModelCheckpoint"),
     "not-a-dict": (_edit(lambda c: [1, 2, 3]), ""),
     "no-state-dict": (_edit(lambda c: {"epoch": 1}), "state_dict"),
     "state-dict-list": (_edit(lambda c: c.update(state_dict=[1, 2])), "state_dict"),
@@ -112,6 +130,10 @@ CASES: dict[str, tuple[Callable[[dict[str, Any], Path], None], str]] = {
     "wrong-shape": (_edit(_weights(lambda w: w[:1])), NET_WEIGHT),
     "missing-weight": (_edit(_drop), NET_WEIGHT),
     "int-weights": (_edit(_weights(lambda w: w.long())), NET_WEIGHT),
+    "huge-train-size": (
+        _edit(lambda c: c.update(blindkit_train_size=[60000, 60000])),
+        "blindkit_train_size",
+    ),
 }
 
 #: Cases whose file is refused by every reader, even one that checks only what it needs.
@@ -121,6 +143,8 @@ ALWAYS = [
     "truncated",
     "pickle-payload",
     "payload-in-hparams",
+    "exec-in-callbacks",
+    "huge-train-size",
     "not-a-dict",
     "no-state-dict",
     "state-dict-list",
@@ -144,6 +168,7 @@ def _write_case(name: str, ckpt_dict: dict[str, Any], tmp_path: Path) -> Path:
 def _check(res: Any, path: Path, tmp_path: Path, extra: str) -> None:
     line = one_line_error(res, path)
     assert extra in line
+    assert "weights_only=False" not in res.err and "will likely succeed" not in res.err
     assert not (tmp_path / "PWNED").exists(), "a pickle payload ran"
     assert not (tmp_path / "out").exists(), "an output was written for a bad checkpoint"
 

@@ -224,3 +224,74 @@ def test_evaluate_refuses_a_manifest_that_is_not_json(
     (copy / "manifest.json").write_bytes(b"\xff\xfe{not json")
     res = run("evaluate", "--ckpt", ckpt, "--overlay-set", copy, "--out", tmp_path / "out")
     one_line_error(res, copy / "manifest.json")
+
+
+def _float_tiff(value: float, channels: int, dtype: type = np.float32) -> bytes:
+    """A float TIFF of smooth pixels in [0, 1] with one pixel set to ``value``."""
+    arr = smooth(16, 16).astype(dtype) / 255
+    if channels == 4:
+        arr = np.dstack([arr, np.full((16, 16), 0.5, dtype)])
+    elif channels == 1:
+        arr = np.ascontiguousarray(arr[:, :, 0])
+    arr[5, 7] = value
+    return _encoded(".tiff", arr)
+
+
+def _read_nonfinite(reader: str, path: Path) -> None:
+    from blindkit.data.io import read_image, read_rgba
+    from blindkit.data.masks import read_mask
+
+    {"read_image": read_image, "read_rgba": read_rgba, "read_mask": read_mask}[reader](path)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf")])
+@pytest.mark.parametrize(
+    ("reader", "channels"), [("read_image", 3), ("read_rgba", 4), ("read_mask", 1)]
+)
+def test_a_float_tiff_with_nan_or_inf_is_refused_by_name(
+    reader: str, channels: int, value: float, tmp_path: Path
+) -> None:
+    from blindkit.data.errors import DataError
+
+    path = tmp_path / "float.tiff"
+    path.write_bytes(_float_tiff(value, channels))
+    keep = Untouched(path)
+    with pytest.raises(DataError) as info:
+        _read_nonfinite(reader, path)
+    assert str(info.value) == f"{path}: holds NaN or infinite pixels"
+    keep.check()
+
+
+def test_a_float64_tiff_with_nan_is_refused(tmp_path: Path) -> None:
+    from blindkit.data.errors import BadImageError
+    from blindkit.data.io import read_image
+
+    path = tmp_path / "double.tif"
+    path.write_bytes(_float_tiff(float("nan"), 3, np.float64))
+    with pytest.raises(BadImageError, match=r"double\.tif: holds NaN or infinite pixels"):
+        read_image(path)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_remove_refuses_a_nan_tiff_in_one_line(value: float, ckpt: Path, tmp_path: Path) -> None:
+    path = tmp_path / "nan.tiff"
+    path.write_bytes(_float_tiff(value, 3))
+    keep = Untouched(path, ckpt)
+    res = run("remove", path, "--ckpt", ckpt, "--out", tmp_path / "out", "--no-progress")
+    line = one_line_error(res, path)
+    assert "holds NaN or infinite pixels" in line, line
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+    keep.check()
+
+
+def test_a_coco_image_with_nan_is_named_by_preview(tmp_path: Path) -> None:
+    root = write_coco(tmp_path / "coco")
+    bad = root / "images" / "0000.png"  # a float TIFF named .png, with a car on it
+    bad.write_bytes(_float_tiff(float("nan"), 3))
+    recipe = coco_recipe(root, tmp_path / "r.yaml")
+    keep = Untouched(root, recipe)
+    res = run("data", "preview", "--config", recipe, "--out", tmp_path / "p.png", "--verify")
+    line = one_line_error(res, bad)
+    assert "holds NaN or infinite pixels" in line, line
+    assert not (tmp_path / "p.png").exists()
+    keep.check()

@@ -9,6 +9,7 @@ before anything parses, so their short names resolve in recipes.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Sequence
@@ -17,6 +18,7 @@ from pathlib import Path
 from blindkit.allocator import retain_freed_memory
 from blindkit.cli import messages
 from blindkit.cli.commands import COMMANDS
+from blindkit.error_lines import short_line
 from blindkit.errors import BlindkitError
 from blindkit.files import shown_text
 from blindkit.registry import PLUGIN_PATH_ENV, PluginError, load_plugins
@@ -84,6 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     on the line, or ``BLINDKIT_VERBOSE=1``) prints the errors behind it, tracebacks included.
     """
     args = list(sys.argv[1:] if argv is None else argv)
+    _printable_streams()
     verbose = "--verbose" in args
     args = [a for a in args if a != "--verbose"]
     saved = messages.VERBOSE
@@ -98,11 +101,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # the last guard: a bug or an unforeseen input, still one line
         messages.print_details(exc)
         hint = "" if messages.VERBOSE else " (blindkit --verbose ... shows the traceback)"
-        line = shown_text(messages.first_line(exc))
+        line = shown_text(short_line(messages.first_line(exc)))
         print(f"blindkit: error: {line}{hint}", file=sys.stderr)
         return 2
     finally:
         messages.VERBOSE = saved
+
+
+def _printable_streams() -> None:
+    """Let stdout print any file name: one that is not UTF-8 comes out escaped, never raises.
+
+    (stderr already does this; messages print names through :func:`blindkit.files.shown`.)
+    """
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None and getattr(stream, "errors", "") == "strict":
+            with contextlib.suppress(ValueError, OSError):  # a closed or detached stream
+                reconfigure(errors="backslashreplace")
 
 
 def _run(args: list[str]) -> int:
@@ -112,7 +127,8 @@ def _run(args: list[str]) -> int:
         allow_import(module)
     missing = [p for p in paths if not Path(p).expanduser().exists()]
     if missing:  # named on the command line: an error, not a warning to scroll past
-        print(f"blindkit: error: --plugins {missing[0]}: no such file or folder", file=sys.stderr)
+        line = f"blindkit: error: --plugins {shown_text(missing[0])}: no such file or folder"
+        print(line, file=sys.stderr)
         return 2
     load_plugins(use_env=True)  # entry points and BLINDKIT_PLUGINS: a failure is a warning
     if paths:  # named on the command line: a failure is an error

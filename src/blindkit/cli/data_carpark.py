@@ -14,7 +14,18 @@ from pathlib import Path
 
 import torch
 
-from blindkit.cli.options import OneLineParser, device, float_above, float_in_range, int_in_range
+from blindkit.cli.options import (
+    OneLineParser,
+    device,
+    float_above,
+    float_in_range,
+    int_in_range,
+    not_writable,
+    seed_type,
+)
+from blindkit.errors import BlindkitError
+from blindkit.files import os_reason, shown, shown_text
+from blindkit.outputs import clean_stale
 from blindkit.sim.carpark import writer
 from blindkit.sim.carpark.camera import find_camera
 from blindkit.sim.carpark.scene import RunSpec, SimError
@@ -45,7 +56,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cameras", default="left,right,centre", help="rig cameras to render")
     p.add_argument("--spacing", type=float_above(0), default=0.5, help="metres between frames")
     p.add_argument("--only-floors", type=_ints, default=None, help="keep frames on these floors")
-    p.add_argument("--seed", type=int, default=0, help="base seed")
+    p.add_argument("--seed", type=seed_type, default=0, help="base seed")
     p.add_argument(
         "--occupancy", type=float_in_range(0, 1), default=0.75, help="mean bay occupancy"
     )
@@ -76,28 +87,37 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_out(args: argparse.Namespace, runs: Sequence[str]) -> None:
-    """Refuse, before any rendering, outputs that exist (unless ``--overwrite``)."""
+def _check_out(args: argparse.Namespace, runs: Sequence[str]) -> list[Path]:
+    """Refuse, before any rendering, outputs that exist (unless ``--overwrite``).
+
+    Returns:
+        The files and folders the command will write.
+    """
     out = Path(args.out)
     if out.exists() and not out.is_dir():
-        raise SimError(f"--out {out} is a file, not a folder")
+        raise SimError(f"--out {shown(out)} is a file, not a folder")
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise SimError(f"--out {out} is under the file {parent}")
+                raise SimError(f"--out {shown(out)} is under the file {shown(parent)}")
             if not os.access(parent, os.W_OK | os.X_OK):
-                raise SimError(f"--out {out}: the folder {parent} is not writable")
+                why = not_writable(parent)
+                raise SimError(
+                    f"--out {shown(out)}: the folder {shown(parent)} is not writable: {why}"
+                )
             break
     if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
-        raise SimError(f"--out {out}: the folder is not writable")
+        raise SimError(f"--out {shown(out)}: the folder is not writable: {not_writable(out)}")
     targets = [out / RunSpec.parse(r).name for r in runs] + [out / "pretrain"] * bool(args.pretrain)
     if args.preview:
         targets.append(args.preview_out or out / "preview.png")
-    existing = [t for t in targets if t.exists()]
+    existing = [t for t in targets if t.exists() or t.is_symlink()]
     if existing and not args.overwrite:
         raise SimError(
-            f"{existing[0]} already exists; choose a new --out or pass --overwrite to replace it"
+            f"{shown(existing[0])} already exists; choose a new --out or pass --overwrite to "
+            "replace it"
         )
+    return targets
 
 
 def main(argv: Sequence[str]) -> int:
@@ -109,7 +129,8 @@ def main(argv: Sequence[str]) -> int:
         runs = [r.strip() for r in args.runs.split(",") if r.strip()]
         for r in runs:
             RunSpec.parse(r)
-        _check_out(args, runs)
+        targets = _check_out(args, runs)
+        clean_stale("blindkit data carpark", *targets)  # what a killed run left beside them
         data = CarparkData(
             size=args.size,
             floors=args.floors,
@@ -136,12 +157,17 @@ def main(argv: Sequence[str]) -> int:
             write_preview(
                 path, replace(data), runs or ["D1T1"], cameras[-1] if cameras else "centre"
             )
-            print(f"preview: {path}")
+            print(f"preview: {shown(path)}")
     except (SimError, ValueError) as exc:
-        print(f"blindkit data carpark: error: {exc}", file=sys.stderr)
+        print(f"blindkit data carpark: error: {shown_text(str(exc))}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        print(f"blindkit data carpark: error: cannot write {args.out}: {exc}", file=sys.stderr)
+    except OSError as exc:  # FileError names the file; a bare one is named here
+        if isinstance(exc, BlindkitError):
+            line = shown_text(str(exc))
+        else:
+            where = shown(exc.filename) if exc.filename else shown(args.out)
+            line = f"cannot write {where}: {os_reason(exc)}"
+        print(f"blindkit data carpark: error: {line}", file=sys.stderr)
         return 2
-    print(f"wrote {args.out}")
+    print(f"wrote {shown(args.out)}")
     return 0

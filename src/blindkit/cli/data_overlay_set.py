@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from blindkit.cli.options import seed_type
 from blindkit.data.class_sets import ClassSet
 from blindkit.data.coco import CocoInstances
 from blindkit.data.datamodule import BlindDataModule
@@ -28,6 +29,9 @@ from blindkit.data.errors import DataError
 from blindkit.data.overlay_set import check_overlay_set_out
 from blindkit.data.overlay_set_make import make_overlay_set
 from blindkit.data.source import HeldOutSplit
+from blindkit.errors import BlindkitError
+from blindkit.files import os_reason, shown, shown_text
+from blindkit.outputs import clean_stale
 from blindkit.recipe import RecipeError
 
 __all__ = ["main"]
@@ -44,7 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--images", help="image folder of the COCO file")
     p.add_argument("--classes", nargs="+", help="class names (e.g. person car)")
     p.add_argument("--n", type=int, default=200, help="number of samples (200)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the set (0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed of the set (0)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--size", type=int, default=128, help="image side without --config (128)")
     p.add_argument("--held-out-fraction", type=float, default=None, help="held-out share (0.1)")
@@ -105,12 +109,21 @@ def main(argv: Sequence[str]) -> int:
     args = parser.parse_args(list(argv))
     try:
         check_overlay_set_out(args.out, args.overwrite)  # before reading any data
+        clean_stale("blindkit data overlay-set", args.out)  # what a killed run left beside it
         dm = _datamodule(args, parser)
         root = make_overlay_set(
             dm, args.out, args.n, args.seed, args.overwrite, progress=not args.no_progress
         )
-    except (DataError, RecipeError, ValueError) as exc:
-        print(f"blindkit data overlay-set: error: {exc}", file=sys.stderr)
+    except (DataError, RecipeError, ValueError, BlindkitError) as exc:
+        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        print(f"blindkit data overlay-set: error: {shown_text(line)}", file=sys.stderr)
         return 2
-    print(f"wrote {args.n} samples ({dm.class_set.name}) to {root}")
+    except OSError as exc:  # an OS refusal no layer below named: the file and the reason
+        where = shown(exc.filename) if exc.filename else shown(args.out)
+        print(
+            f"blindkit data overlay-set: error: cannot write {where}: {os_reason(exc)}",
+            file=sys.stderr,
+        )
+        return 2
+    print(f"wrote {args.n} samples ({dm.class_set.name}) to {shown(root)}")
     return 0

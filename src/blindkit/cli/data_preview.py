@@ -1,6 +1,8 @@
 """``blindkit data preview --config RECIPE --out grid.png``: see what a recipe trains on.
 
-The grid is :func:`blindkit.data.preview.preview_grid`.
+The grid is :func:`blindkit.data.preview.preview_grid`. An existing ``--out`` is refused
+before any work unless ``--overwrite`` is given; the file is written atomically
+(:func:`blindkit.files.write_bytes`), so a full disk leaves the old one as it was.
 """
 
 from __future__ import annotations
@@ -9,12 +11,15 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from blindkit.cli.options import OneLineParser, int_in_range, output_file
+from blindkit.cli.options import OneLineParser, add_overwrite, int_in_range, output_file, seed_type
 from blindkit.data.datamodule import BlindDataModule
 from blindkit.data.errors import DataError
 from blindkit.data.preview import preview_grid
 from blindkit.data.recipe_data import datamodule_from_recipes
+from blindkit.errors import BlindkitError
+from blindkit.files import check_new, os_reason, shown, shown_text
 from blindkit.images import write_png
+from blindkit.outputs import clean_stale
 from blindkit.recipe import RecipeError
 
 __all__ = ["main"]
@@ -29,7 +34,7 @@ def main(argv: Sequence[str]) -> int:
     p.add_argument("--config", action="append", required=True, help="recipe(s), merged in order")
     p.add_argument("--out", required=True, type=output_file, help="PNG file to write")
     p.add_argument("--n", type=int_in_range(1, 1024), default=8, help="columns (8)")
-    p.add_argument("--seed", type=int, default=0, help="seed (0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="seed (0)")
     p.add_argument("--split", choices=["train", "val"], default="train")
     p.add_argument(
         "--verify",
@@ -37,19 +42,29 @@ def main(argv: Sequence[str]) -> int:
         help="decode every image of the recipe's data first (verify_images: true), so a broken "
         "image anywhere is reported, not only in the columns drawn",
     )
+    add_overwrite(p, "an existing --out file")
     args = p.parse_args(list(argv))
     try:
+        check_new(args.out, args.overwrite)  # before any work
+        clean_stale("blindkit data preview", args.out)  # a killed run's temporary file
         dm = datamodule_from_recipes(args.config, {"verify_images": True} if args.verify else None)
         if not isinstance(dm, BlindDataModule):
             p.error(f"the recipe's data is {type(dm).__name__}; preview needs a BlindDataModule")
         grid = preview_grid(dm, args.n, args.seed, train=args.split == "train")
-        path = write_png(Path(args.out), grid)
-    except (DataError, RecipeError, ValueError) as exc:
-        print(f"blindkit data preview: error: {exc}", file=sys.stderr)
+        path = write_png(Path(args.out), grid, overwrite=args.overwrite)
+    except (DataError, RecipeError, ValueError, BlindkitError) as exc:
+        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        print(f"blindkit data preview: error: {shown_text(line)}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an OS refusal no layer below named: the file and the reason
+        where = shown(exc.filename) if exc.filename else shown(args.out)
+        print(
+            f"blindkit data preview: error: cannot write {where}: {os_reason(exc)}", file=sys.stderr
+        )
         return 2
     print(dm.describe())
     nat = ", natural" if dm.train_naturals is not None else ""
-    print(f"wrote {path} (rows: x_c, x_c', M{nat})")
+    print(f"wrote {shown(path)} (rows: x_c, x_c', M{nat})")
     if not args.verify:
         print(
             "note: only the images drawn were read; --verify decodes them all (images are "

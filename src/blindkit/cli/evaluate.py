@@ -17,7 +17,8 @@ from blindkit.cli.options import (
     int_in_range,
     output_folder,
 )
-from blindkit.outputs import existing_outputs
+from blindkit.files import os_reason, shown
+from blindkit.outputs import clean_stale, existing_outputs
 
 __all__ = ["build_parser", "main"]
 
@@ -101,14 +102,17 @@ def main(argv: Sequence[str]) -> int:
     for given in filter(None, inputs):
         source = Path(given).resolve()
         if source == out:
-            return report("blindkit evaluate", f"--out {args.out} is the input {given}")
+            return report(
+                "blindkit evaluate", f"--out {shown(args.out)} is the input {shown(given)}"
+            )
     existing = existing_outputs(args.out, OUTPUTS)
     if existing and not args.overwrite:  # before any work
         return report(
             "blindkit evaluate",
-            f"--out {args.out} already holds results ({existing[0].name}); choose a new folder "
-            "or pass --overwrite",
+            f"{shown(existing[0])} already exists (results of an earlier run in --out); "
+            "choose a new folder or pass --overwrite to replace them",
         )
+    clean_stale("blindkit evaluate", args.out)  # what a killed run left beside --out
     try:
         metrics = evaluate(
             args.ckpt,
@@ -130,7 +134,7 @@ def main(argv: Sequence[str]) -> int:
     except BlindkitError as exc:  # checkpoints, data, evaluation: one line
         return report("blindkit evaluate", exc)
     except OSError as exc:
-        return report("blindkit evaluate", f"cannot write {args.out}: {exc}", exc)
+        return report("blindkit evaluate", f"cannot write {shown(args.out)}: {os_reason(exc)}", exc)
     for name, c in metrics["classes"].items():
         s = c["summary"]
         leak = c["leakage"]["model"]
@@ -142,10 +146,11 @@ def main(argv: Sequence[str]) -> int:
         if "telea_vqvae" in c["leakage"]:
             ref = c["images"]["telea_vqvae"]["inside"]["psnr"]
             ratio = {k: c["leakage"][k].get("latent_shift_ratio") for k in ("model", "telea_vqvae")}
-            shown = {k: "n/a" if v is None else f"{v:.3f}" for k, v in ratio.items()}
+            ratios = {k: "n/a" if v is None else f"{v:.3f}" for k, v in ratio.items()}
             print(
                 f"{name}: reference (Telea, then the non-blind model) {_db(ref)} inside M; "
-                f"latent shift ratio {shown['model']}, reference {shown['telea_vqvae']}"
+                f"latent shift ratio {ratios['model']}, reference {ratios['telea_vqvae']}"
             )
-    print(f"wrote {args.out}/metrics.json and {args.out}/report.md")
+    out_name = shown(args.out)
+    print(f"wrote {out_name}/metrics.json and {out_name}/report.md")
     return 0

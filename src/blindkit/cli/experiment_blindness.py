@@ -17,6 +17,7 @@ from blindkit.experiments.blindness import (
     BlindnessError,
     run_blindness,
 )
+from blindkit.files import shown_text
 
 __all__ = ["main"]
 
@@ -65,7 +66,7 @@ def main(argv: Sequence[str]) -> int:
             not args.no_train,
         )
     except (ValueError, OSError, BlindnessError) as exc:
-        print(f"blindkit experiment blindness: error: {exc}", file=sys.stderr)
+        print(f"blindkit experiment blindness: error: {shown_text(str(exc))}", file=sys.stderr)
         return 2
     print(f"results: {args.out / 'results.md'}")
     return 0

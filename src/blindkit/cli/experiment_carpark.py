@@ -11,9 +11,11 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from blindkit.cli.options import seed_type
 from blindkit.experiments import carpark
 from blindkit.experiments.carpark import PRESETS, run_experiment
 from blindkit.experiments.carpark_merge import merge_runs
+from blindkit.files import shown_text
 
 __all__ = ["main"]
 
@@ -26,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", choices=sorted(PRESETS), default="small", help="protocol size")
     ap.add_argument("--out", type=Path, default=Path("runs/carpark"), help="output folder")
     ap.add_argument(
-        "--seed", type=int, default=0, help="seed of the data and of the first training"
+        "--seed", type=seed_type, default=0, help="seed of the data and of the first training"
     )
     ap.add_argument("--reuse", action="store_true", help="keep data and encoders already in --out")
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (preset default)")
@@ -53,7 +55,7 @@ def main(argv: Sequence[str]) -> int:
             preset = replace(preset, threads=args.threads)
         doc = run_experiment(args.out, preset, args.seed, args.reuse)
     except (ValueError, OSError) as exc:
-        print(f"blindkit experiment carpark: error: {exc}", file=sys.stderr)
+        print(f"blindkit experiment carpark: error: {shown_text(str(exc))}", file=sys.stderr)
         return 2
     print((args.out / "results.md").read_text())
     return 0 if doc else 1

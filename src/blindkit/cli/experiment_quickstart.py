@@ -10,8 +10,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from blindkit.cli.options import seed_type
 from blindkit.experiments.quickstart import PRESETS, QuickstartError, run_quickstart
 from blindkit.experiments.quickstart_report import print_headline
+from blindkit.files import shown_text
 
 __all__ = ["main"]
 
@@ -26,7 +28,7 @@ def main(argv: Sequence[str]) -> int:
     )
     ap.add_argument("--out", type=Path, default=Path("runs/quickstart"), help="output folder")
     ap.add_argument("--preset", choices=sorted(PRESETS), default="default", help="run size")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the data and the trainings")
+    ap.add_argument("--seed", type=seed_type, default=0, help="seed of the data and the trainings")
     ap.add_argument("--force-data", action="store_true", help="re-render data already in --out")
     ap.add_argument(
         "--threads",
@@ -41,7 +43,7 @@ def main(argv: Sequence[str]) -> int:
             args.out, PRESETS[args.preset], args.seed, args.force_data, args.threads or None
         )
     except (ValueError, OSError, QuickstartError) as exc:
-        print(f"blindkit experiment quickstart: error: {exc}", file=sys.stderr)
+        print(f"blindkit experiment quickstart: error: {shown_text(str(exc))}", file=sys.stderr)
         return 2
     print_headline(summary, args.out)
     return 0

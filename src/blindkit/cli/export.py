@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import errno
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from blindkit.cli.messages import report
 from blindkit.cli.options import add_overwrite, command_parser, int_in_range
+from blindkit.files import os_reason, shown
 
 __all__ = ["build_parser", "main"]
 
@@ -20,9 +23,11 @@ def build_parser() -> argparse.ArgumentParser:
         "export",
         "Export a checkpoint's network in eval mode (codebooks frozen): the encoder "
         "(image -> latent e) or the full autoencoder (image -> reconstruction). Input "
-        "'image' is (B, 3, H, W) float32 in [0, 1], H and W multiples of 8; batch, H and W "
-        "are dynamic. onnx and pt2 go through torch.export; torchscript is deprecated by "
-        "torch 2.13 and kept for existing users.",
+        "'image' is (B, C, H, W) float32 in [0, 1], C the checkpoint's in_channels (3 for "
+        "RGB), H and W multiples of 8; batch, H and W are dynamic. onnx and pt2 go through "
+        "torch.export; torchscript is deprecated by torch 2.13 and kept for existing users. "
+        "The file is written whole or not at all; an existing --out is refused unless "
+        "--overwrite is given.",
     )
     p.add_argument("--ckpt", required=True, help="checkpoint to export")
     p.add_argument("--format", choices=EXPORT_FORMATS, required=True)
@@ -53,16 +58,32 @@ def _same_file(a: Path, b: Path) -> bool:
 
 def _out_problem(out: Path, ckpt: Path, overwrite: bool = False) -> str | None:
     """Why ``--out`` cannot be written, checked before any work (``None``: it can)."""
+    name = shown(out)
     if _same_file(out, ckpt):
-        return f"--out {out} is the checkpoint itself; choose another file"
+        return f"--out {name} is the checkpoint itself; choose another file"
     if out.is_dir():
-        return f"--out {out} is a folder; give a file name"
+        return f"--out {name} is a folder; give a file name"
     if (out.exists() or out.is_symlink()) and not overwrite:
-        return f"--out {out} already exists; pass --overwrite to replace it"
+        return f"--out {name} already exists; pass --overwrite to replace it"
     for parent in out.parents:
-        if parent.exists():
-            return None if parent.is_dir() else f"--out {out} is under the file {parent}"
+        if not parent.exists():
+            continue
+        if not parent.is_dir():
+            return f"--out {name}: cannot write: not a directory ({shown(parent)} is a file)"
+        if not os.access(parent, os.W_OK | os.X_OK):
+            return f"--out {name}: cannot write: {_unwritable(parent)} ({shown(parent)})"
+        return None
     return None
+
+
+def _unwritable(folder: Path) -> str:
+    """The OS's reason why ``folder`` takes no new file."""
+    try:
+        if os.statvfs(folder).f_flag & os.ST_RDONLY:
+            return os.strerror(errno.EROFS).lower()
+    except OSError as exc:
+        return os_reason(exc)
+    return os.strerror(errno.EACCES).lower()
 
 
 def main(argv: Sequence[str]) -> int:
@@ -70,8 +91,7 @@ def main(argv: Sequence[str]) -> int:
     args = build_parser().parse_args(list(argv))
     problem = _out_problem(Path(args.out), Path(args.ckpt), args.overwrite)
     if problem is not None:
-        print(f"blindkit export: error: {problem}", file=sys.stderr)
-        return 2
+        return report("blindkit export", problem)
     from blindkit.checkpoint import load_vqvae
     from blindkit.errors import BlindkitError
     from blindkit.evaluation.export import export_model
@@ -85,9 +105,9 @@ def main(argv: Sequence[str]) -> int:
             part=args.part,
             example_size=args.example_size,
             opset=args.opset,
+            overwrite=args.overwrite,
         )
-    except BlindkitError as exc:  # checkpoint or exporter: one line
-        print(f"blindkit export: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"wrote {args.part} as {args.format} to {out}")
+    except BlindkitError as exc:  # checkpoint, exporter, the file: one line
+        return report("blindkit export", exc)
+    print(f"wrote {args.part} as {args.format} to {shown(out)}")
     return 0

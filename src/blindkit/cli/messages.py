@@ -16,6 +16,7 @@ from blindkit.error_lines import (
     join_key,
     parser_line,
     root_cause,
+    short_line,
     split_key,
 )
 from blindkit.files import shown_text
@@ -63,5 +64,5 @@ def report(prog: str, exc: BaseException | str, cause: BaseException | None = No
     print_details(cause if cause is not None else exc if isinstance(exc, BaseException) else None)
     text = str(exc).strip().splitlines()
     line = text[0] if text else type(exc).__name__
-    print(f"{prog}: error: {shown_text(line)}", file=sys.stderr)
+    print(f"{prog}: error: {shown_text(short_line(line))}", file=sys.stderr)
     return 2

@@ -21,6 +21,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn, TypeVar
 
+from blindkit.files import not_writable, shown, shown_text
+from blindkit.recipe_values import MAX_SEED
+
 __all__ = [
     "OneLineParser",
     "add_no_progress",
@@ -30,8 +33,10 @@ __all__ = [
     "float_above",
     "float_in_range",
     "int_in_range",
+    "not_writable",
     "output_file",
     "output_folder",
+    "seed_type",
 ]
 
 
@@ -60,7 +65,7 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         """Print ``PROG: error: MESSAGE`` on stderr and exit with status 2."""
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, f"{self.prog}: error: {shown_text(message)} (see {self.prog} --help)\n")
 
 
 def _number(
@@ -96,6 +101,11 @@ def int_in_range(low: int, high: int | None = None) -> Callable[[str], int]:
         return None
 
     return _number(int, "an integer", problem)
+
+
+#: ``type=`` of every ``--seed`` option: an int in ``[0, 2**32 - 1]`` (what numpy and Lightning
+#: seed with), as ``seed_everything`` in a recipe (:data:`blindkit.recipe_values.MAX_SEED`).
+seed_type: Callable[[str], int] = int_in_range(0, MAX_SEED)
 
 
 def float_above(low: float) -> Callable[[str], float]:
@@ -148,9 +158,10 @@ def _writable_parent(path: Path) -> str | None:
     for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():
-                return f"{path} is under the file {parent}"
+                return f"{shown(path)} is under the file {shown(parent)}"
             if not os.access(parent, os.W_OK | os.X_OK):
-                return f"{path}: the folder {parent} is not writable"
+                why = not_writable(parent)
+                return f"{shown(path)}: the folder {shown(parent)} is not writable: {why}"
             return None
     return None
 
@@ -160,9 +171,11 @@ def output_folder(text: str) -> str:
     path = Path(text)
     if path.exists():
         if not path.is_dir():
-            raise argparse.ArgumentTypeError(f"{path} is a file, not a folder")
+            raise argparse.ArgumentTypeError(f"{shown(path)} is a file, not a folder")
         if not os.access(path, os.W_OK | os.X_OK):
-            raise argparse.ArgumentTypeError(f"the folder {path} is not writable")
+            raise argparse.ArgumentTypeError(
+                f"the folder {shown(path)} is not writable: {not_writable(path)}"
+            )
         return text
     problem = _writable_parent(path)
     if problem is not None:
@@ -174,7 +187,7 @@ def output_file(text: str) -> str:
     """An ``argparse`` type: a file path that can be written (not a folder, not under a file)."""
     path = Path(text)
     if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{path} is a folder; give a file name")
+        raise argparse.ArgumentTypeError(f"{shown(path)} is a folder; give a file name")
     problem = _writable_parent(path)
     if problem is not None:
         raise argparse.ArgumentTypeError(problem)

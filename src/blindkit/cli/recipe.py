@@ -75,6 +75,7 @@ def _show(name: str, resolved: bool) -> int:
 
 
 def _validate(files: Sequence[str], combine: bool) -> int:
+    from blindkit.files import shown, shown_text
     from blindkit.recipe import RecipeError
     from blindkit.recipe_check import check_recipe
 
@@ -85,16 +86,17 @@ def _validate(files: Sequence[str], combine: bool) -> int:
             notes = check_recipe(group)
         except RecipeError as exc:
             failed += 1
-            print(f"blindkit: error: {exc}", file=sys.stderr)
+            print(f"blindkit: error: {shown_text(str(exc))}", file=sys.stderr)
             continue
         for note in notes:
-            print(f"blindkit: note: {note}", file=sys.stderr)
-        print(f"ok: {' + '.join(group)}")
+            print(f"blindkit: note: {shown_text(note)}", file=sys.stderr)
+        print(f"ok: {' + '.join(shown(f) for f in group)}")
     return 2 if failed else 0
 
 
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit recipe``; returns the exit status."""
+    from blindkit.files import shown_text
     from blindkit.recipe import RecipeError
 
     args = build_parser().parse_args(list(argv))
@@ -105,5 +107,5 @@ def main(argv: Sequence[str]) -> int:
             return _show(args.name, args.resolved)
         return _validate(args.files, args.combine)
     except RecipeError as exc:
-        print(f"blindkit: error: {exc}", file=sys.stderr)
+        print(f"blindkit: error: {shown_text(str(exc))}", file=sys.stderr)
         return 2

@@ -46,7 +46,9 @@ def _interrupt(signum: int, frame: object) -> None:
 
 
 def _interrupted(out: str, code: int) -> int:
-    print(f"blindkit remove: interrupted; {out} is as it was", file=sys.stderr)
+    from blindkit.files import shown
+
+    print(f"blindkit remove: interrupted; {shown(out)} is as it was", file=sys.stderr)
     return code
 
 
@@ -110,9 +112,12 @@ def main(argv: Sequence[str]) -> int:
     from blindkit.errors import BlindkitError
     from blindkit.evaluation.removal import plan_outputs
     from blindkit.evaluation.removal_batch import remove_objects
+    from blindkit.files import os_reason, shown, shown_text
+    from blindkit.outputs import clean_stale
 
     previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill`: clean up as on Ctrl-C
     try:
+        clean_stale("blindkit remove", args.out)  # what a killed run left beside --out
         plan_outputs(args.images, args.out, args.overwrite)  # every path, before any work
         ckpt = load_checkpoint(args.ckpt, map_location=args.device)
         net = vqvae_from_checkpoint(ckpt, args.ckpt)
@@ -121,7 +126,7 @@ def main(argv: Sequence[str]) -> int:
             trained = train_size(ckpt, args.ckpt)
             if trained is None:
                 print(
-                    f"blindkit remove: note: {args.ckpt} does not record its training size "
+                    f"blindkit remove: note: {shown(args.ckpt)} does not record its training size "
                     "(an older checkpoint); working at each image's own resolution as with "
                     "--size native (give --size N for the training size)",
                     file=sys.stderr,
@@ -146,7 +151,11 @@ def main(argv: Sequence[str]) -> int:
     except BlindkitError as exc:  # checkpoint, images, outputs: one line
         if _TERMINATED:  # a worker killed with us reads as an error; it is the signal
             return _interrupted(args.out, 143)
-        print(f"blindkit remove: error: {exc}", file=sys.stderr)
+        print(f"blindkit remove: error: {shown_text(str(exc))}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an OS refusal no layer below named: the file and the reason
+        where = shown(exc.filename) if exc.filename else shown(args.out)
+        print(f"blindkit remove: error: cannot write {where}: {os_reason(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return _interrupted(args.out, 143 if _TERMINATED else 130)
@@ -156,5 +165,5 @@ def main(argv: Sequence[str]) -> int:
         return _interrupted(args.out, 143)
     finally:
         signal.signal(signal.SIGTERM, previous)
-    print(f"wrote {len(written)} image(s) to {args.out}{where}")
+    print(f"wrote {len(written)} image(s) to {shown(args.out)}{where}")
     return 0

@@ -39,6 +39,7 @@ from blindkit.data.coco_scan import (
     segmentation_to_rle,
 )
 from blindkit.data.errors import AnnotationError, BadImageError, DataError, MaskError
+from blindkit.data.io import max_image_pixels
 from blindkit.data.source import (
     BadSampleLog,
     ImageRef,
@@ -47,6 +48,7 @@ from blindkit.data.source import (
     SourceIndex,
     crop_to_mask,
 )
+from blindkit.files import shown
 from blindkit.registry import register
 
 __all__ = ["CocoInstances", "load_coco_json", "segmentation_to_rle"]
@@ -63,21 +65,22 @@ def load_coco_json(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def _load(path: str | os.PathLike[str], pack: bool) -> tuple[dict[str, Any], PackedPolygons | None]:
-    p = Path(path)
+    p = Path(os.fsdecode(path))
+    name = shown(p)
     if not p.is_file():
-        raise AnnotationError(f"{p}: annotation file not found")
+        raise AnnotationError(f"{name}: annotation file not found")
     try:
         raw = p.read_bytes()
         text = raw.decode(json.detect_encoding(raw), "surrogatepass")  # as json.loads(bytes)
         del raw
         data, packed = parse_instances(text) if pack else (json.loads(text), None)
     except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
-        raise AnnotationError(f"{p}: not valid JSON ({type(exc).__name__}: {exc})") from None
+        raise AnnotationError(f"{name}: not valid JSON ({type(exc).__name__}: {exc})") from None
     if not isinstance(data, dict):
-        raise AnnotationError(f"{p}: a COCO file is a JSON object, got {type(data).__name__}")
+        raise AnnotationError(f"{name}: a COCO file is a JSON object, got {type(data).__name__}")
     for key in ("images", "annotations", "categories"):
         if not isinstance(data.get(key), list):
-            raise AnnotationError(f"{p}: key {key!r} must be a list")
+            raise AnnotationError(f"{name}: key {key!r} must be a list")
     return data, packed
 
 
@@ -132,11 +135,12 @@ class CocoInstances(Source):
         name: str | None = None,
         complete: bool = True,
     ) -> None:
-        super().__init__(name or Path(annotation_file).stem)
+        super().__init__(name or shown(Path(os.fsdecode(annotation_file)).stem))
         self.complete = bool(complete)
         if min_area < 0 or not 0.0 <= min_visibility <= 1.0:
             raise ValueError("min_area must be >= 0 and min_visibility in [0, 1]")
-        self.annotation_file, self.image_dir = str(annotation_file), str(image_dir)
+        self.annotation_file = os.fsdecode(annotation_file)
+        self.image_dir = os.fsdecode(image_dir)
         self.min_area, self.min_visibility = float(min_area), float(min_visibility)
         self.categories: dict[int, str] = {}
         self._store = RleStore()  # class regions of Z_c' (crowd too), compressed RLE
@@ -147,7 +151,7 @@ class CocoInstances(Source):
 
     # ------------------------------------------------------------------ parsing
     def _image(self, i: int, im: Any) -> ImageRef:
-        file = self.annotation_file
+        file = shown(self.annotation_file)
         if not isinstance(im, dict):
             raise AnnotationError(f"{file}: images[{i}] must be an object")
         iid, fname = im.get("id"), im.get("file_name")
@@ -159,9 +163,12 @@ class CocoInstances(Source):
         if not (_is_int(h) and _is_int(w) and h > 0 and w > 0):
             raise AnnotationError(f"{file}: image id {iid} needs positive int height/width")
         path = os.path.join(self.image_dir, fname)
-        ref = ImageRef(Path(fname).as_posix(), str(Path(path)), str(iid), (int(h), int(w)))
+        key = shown(Path(fname).as_posix())  # printable: it is hashed, shown and recorded
+        ref = ImageRef(key, str(Path(path)), str(iid), (int(h), int(w)))
         if not os.path.isfile(path):
-            raise _MissingImage(f"{ref.path}: file not found (image id {iid} in {file})", ref)
+            raise _MissingImage(
+                f"{shown(ref.path)}: file not found (image id {iid} in {file})", ref
+            )
         return ref
 
     def _images(
@@ -175,7 +182,7 @@ class CocoInstances(Source):
                 ref = self._image(i, im)
                 if int(ref.image_id) in rows or int(ref.image_id) in dropped:
                     raise AnnotationError(
-                        f"{self.annotation_file}: duplicate image id {ref.image_id}"
+                        f"{shown(self.annotation_file)}: duplicate image id {ref.image_id}"
                     )
             except _MissingImage as exc:
                 bad.report(exc)
@@ -195,10 +202,12 @@ class CocoInstances(Source):
                 isinstance(c, dict) and _is_int(c.get("id")) and isinstance(c.get("name"), str)
             ):
                 raise AnnotationError(
-                    f"{self.annotation_file}: categories[{i}] needs an integer 'id' and a 'name'"
+                    f"{shown(self.annotation_file)}: categories[{i}] needs an integer 'id' and a 'name'"
                 )
             if c["id"] in cats:
-                raise AnnotationError(f"{self.annotation_file}: duplicate category id {c['id']}")
+                raise AnnotationError(
+                    f"{shown(self.annotation_file)}: duplicate category id {c['id']}"
+                )
             cats[c["id"]] = c["name"]
         return cats
 
@@ -210,7 +219,7 @@ class CocoInstances(Source):
         errors: list[tuple[int, DataError]],
     ) -> Annotations:
         """Structural checks in file order (errors collected with their position)."""
-        file, cats = self.annotation_file, self.categories
+        file, cats = shown(self.annotation_file), self.categories
         out = Annotations()
         seen: set[int] = set()
         for i, a in enumerate(data["annotations"]):
@@ -252,11 +261,14 @@ class CocoInstances(Source):
 
     # ------------------------------------------------------------------ scan
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
+        max_image_pixels()  # a bad BLINDKIT_MAX_IMAGE_PIXELS stops here, never skipped per image
         if class_set is None:
             raise DataError(f"{self.name}: CocoInstances needs a class set")
         data, packed = _load(self.annotation_file, pack=True)
         self.categories = self._categories(data)
-        targets = class_set.resolve(self.categories, source=self.annotation_file, strict=False)
+        targets = class_set.resolve(
+            self.categories, source=shown(self.annotation_file), strict=False
+        )
         refs, rows, dropped = self._images(data, bad)
         errors: list[tuple[int, DataError]] = []
         anns = self._annotations(data, rows, dropped, errors)
@@ -265,7 +277,7 @@ class CocoInstances(Source):
             classes=list(dict.fromkeys(targets.values())), categories=list(self.categories.values())
         )
         builder = IndexBuilder(
-            self.annotation_file,
+            shown(self.annotation_file),
             refs,
             anns,
             packed,
@@ -319,7 +331,9 @@ class CocoInstances(Source):
         size = ref.size or (int(image.shape[1]), int(image.shape[2]))
         out = []
         for obj in objects:
-            where = f"{self.annotation_file}: annotation {obj.object_id} (image {ref.image_id})"
+            where = (
+                f"{shown(self.annotation_file)}: annotation {obj.object_id} (image {ref.image_id})"
+            )
             i = self._find(self._obj_ids, obj.object_id)
             if i is None:
                 raise MaskError(f"{where}: not an object of this source's last scan")

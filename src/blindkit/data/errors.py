@@ -10,6 +10,7 @@ __all__ = [
     "ClassSetError",
     "DataError",
     "EmptySplitError",
+    "ImageLimitError",
     "MaskError",
     "OverlaySetError",
 ]
@@ -21,6 +22,14 @@ class DataError(BlindkitError, ValueError):
 
 class BadImageError(DataError):
     """An image file is missing, unreadable, or of an unsupported layout."""
+
+
+class ImageLimitError(BadImageError):
+    """The image pixel limit (``BLINDKIT_MAX_IMAGE_PIXELS``) is set to a value it cannot be.
+
+    No sample's fault: the file sources check it when they scan, before any image is read, so
+    ``on_bad_sample: skip`` never skips images over it.
+    """
 
 
 class MaskError(DataError):

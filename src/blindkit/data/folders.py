@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Collection, Sequence
 from pathlib import Path
@@ -20,7 +21,7 @@ from torch import Tensor
 
 from blindkit.data.class_sets import ClassSet
 from blindkit.data.errors import BadImageError, DataError, EmptySplitError, MaskError
-from blindkit.data.io import IMAGE_SUFFIXES, read_rgba
+from blindkit.data.io import IMAGE_SUFFIXES, max_image_pixels, read_rgba
 from blindkit.data.masks import MaskEncoding, read_mask, read_mask_labels
 from blindkit.data.source import (
     BadSampleLog,
@@ -31,26 +32,36 @@ from blindkit.data.source import (
     crop_to_mask,
     relative_key,
 )
+from blindkit.files import os_reason, shown
 from blindkit.registry import register
 
 __all__ = ["CutoutFolder", "ImageFolder", "MaskFolder", "list_images"]
 
 
 def list_images(
-    root: str | Path, recursive: bool = True, suffixes: Sequence[str] = IMAGE_SUFFIXES
+    root: str | bytes | os.PathLike[str],
+    recursive: bool = True,
+    suffixes: Sequence[str] = IMAGE_SUFFIXES,
 ) -> list[Path]:
     """Image files under ``root``, sorted; hidden files are ignored.
 
+    Any name the OS takes is listed (a name that is not UTF-8 comes back surrogate-escaped).
+
     Raises:
-        DataError: ``root`` is not a folder.
+        DataError: ``root`` is not a folder, or cannot be listed (naming it and the reason).
     """
-    r = Path(root)
+    r = Path(os.fsdecode(root))
     if not r.is_dir():
-        raise DataError(f"{r}: folder not found")
-    it = r.rglob("*") if recursive else r.glob("*")
-    return sorted(
-        p for p in it if p.is_file() and p.suffix.lower() in suffixes and not p.name.startswith(".")
-    )
+        raise DataError(f"{shown(r)}: folder not found")
+    try:
+        found = list(r.rglob("*") if recursive else r.glob("*"))
+        return sorted(
+            p
+            for p in found
+            if p.suffix.lower() in suffixes and not p.name.startswith(".") and p.is_file()
+        )
+    except OSError as exc:
+        raise DataError(f"{shown(r)}: cannot list: {os_reason(exc)}") from exc
 
 
 @register("overlay_source", "image-folder")
@@ -64,16 +75,15 @@ class ImageFolder(Source):
     """
 
     def __init__(self, root: str, recursive: bool = True, name: str | None = None) -> None:
-        super().__init__(name or Path(root).name)
-        self.root, self.recursive = str(root), recursive
+        super().__init__(name or shown(Path(root).name))
+        self.root, self.recursive = os.fsdecode(root), recursive
 
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
+        max_image_pixels()  # a bad BLINDKIT_MAX_IMAGE_PIXELS stops here, never skipped per image
         files = list_images(self.root, self.recursive)
         if not files:
-            raise EmptySplitError(f"{self.root}: no images ({', '.join(IMAGE_SUFFIXES)})")
-        refs = [
-            ImageRef(relative_key(f, self.root), str(f), relative_key(f, self.root)) for f in files
-        ]
+            raise EmptySplitError(f"{shown(self.root)}: no images ({', '.join(IMAGE_SUFFIXES)})")
+        refs = [ImageRef(_key(f, self.root), str(f), _key(f, self.root)) for f in files]
         return SourceIndex(backgrounds=refs)
 
 
@@ -95,22 +105,24 @@ class CutoutFolder(Source):
         min_area: float = 16.0,
         name: str | None = None,
     ) -> None:
-        super().__init__(name or Path(root).name)
-        self.root, self.class_name, self.min_area = str(root), class_name, float(min_area)
+        super().__init__(name or shown(Path(root).name))
+        self.root, self.class_name = os.fsdecode(root), class_name
+        self.min_area = float(min_area)
 
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
+        max_image_pixels()  # a bad BLINDKIT_MAX_IMAGE_PIXELS stops here, never skipped per image
         root = Path(self.root)
         files = list_images(root, recursive=True, suffixes=(".png",))
         by_class: dict[str, list[Path]] = {}
         for f in files:
             rel = f.relative_to(root)
             if len(rel.parts) == 1:
-                cname = self.class_name or (class_set.name if class_set else root.name)
+                cname = self.class_name or (class_set.name if class_set else shown(root.name))
             else:
-                cname = rel.parts[0]
+                cname = shown(rel.parts[0])  # a class name is text: printable
             by_class.setdefault(cname, []).append(f)
         if not by_class:
-            raise EmptySplitError(f"{root}: no PNG cut-outs")
+            raise EmptySplitError(f"{shown(root)}: no PNG cut-outs")
         cats = dict(enumerate(sorted(by_class)))
         wanted = set(cats.values())
         if class_set is not None:
@@ -118,7 +130,7 @@ class CutoutFolder(Source):
         index = SourceIndex(classes=sorted(wanted), categories=sorted(by_class))
         for cname in sorted(wanted):
             for f in by_class[cname]:
-                key = relative_key(f, root)
+                key = _key(f, root)
                 index.objects.append(ObjectRef(ImageRef(key, str(f), key), key, cname))
         return index
 
@@ -129,7 +141,7 @@ class CutoutFolder(Source):
         for f in list_images(root, recursive=True, suffixes=(".png",)):
             parts = f.relative_to(root).parts
             if len(parts) > 1:
-                names.add(parts[0])
+                names.add(shown(parts[0]))
             elif self.class_name is None:
                 return None  # a flat file takes the class set's name
             else:
@@ -143,7 +155,7 @@ class CutoutFolder(Source):
         except DataError as exc:
             return [str(exc)]
         if not files:
-            return [f"{self.root}: no PNG cut-outs"]
+            return [f"{shown(self.root)}: no PNG cut-outs"]
         problems = []
         for f in files[:sample]:
             try:
@@ -152,7 +164,7 @@ class CutoutFolder(Source):
                 problems.append(str(exc))
                 continue
             if alpha is None:
-                problems.append(f"{f}: cut-out has no alpha channel (need RGBA PNG)")
+                problems.append(f"{shown(f)}: cut-out has no alpha channel (need RGBA PNG)")
         return problems
 
     def load_objects(
@@ -160,13 +172,22 @@ class CutoutFolder(Source):
     ) -> list[tuple[Tensor, Tensor]]:
         rgb, alpha = read_rgba(ref.path)
         if alpha is None:
-            raise BadImageError(f"{ref.path}: cut-out has no alpha channel (need RGBA PNG)")
+            raise BadImageError(f"{shown(ref.path)}: cut-out has no alpha channel (need RGBA PNG)")
         if float((alpha > 0.5).sum()) < max(self.min_area, 1.0):
             raise BadImageError(
-                f"{ref.path}: cut-out alpha covers {int((alpha > 0.5).sum())} pixels, fewer than "
-                f"min_area={self.min_area:g}"
+                f"{shown(ref.path)}: cut-out alpha covers {int((alpha > 0.5).sum())} pixels, "
+                f"fewer than min_area={self.min_area:g}"
             )
         return [crop_to_mask(rgb, alpha, ref.path)] * len(objects)
+
+
+def _key(path: Path, root: str | Path) -> str:
+    r"""The :class:`ImageRef` key of ``path``: relative to ``root``, printable.
+
+    A name that is not UTF-8 is shown escaped (``caf\xe9``), so keys hash, print and go into
+    manifests like any text; a valid UTF-8 name is its own key, as before.
+    """
+    return shown(relative_key(path, root))
 
 
 def _norm_id(s: str) -> str:
@@ -177,21 +198,22 @@ _INSTANCE_SUFFIX = re.compile(r"^(?P<cls>.+?)_(?P<k>\d+)$")
 
 
 def split_mask_name(stem: str, image_ids: Collection[str]) -> tuple[str, str] | None:
-    """Split a mask file stem ``<id>_<class>`` or ``<id>_<class>_<k>`` into ``(id, class)``.
+    r"""Split a mask file stem ``<id>_<class>`` or ``<id>_<class>_<k>`` into ``(id, class)``.
 
     ``<id>`` is the longest prefix (ending before an ``_``) that is the id of an image in
     ``image_ids`` (normalised: ``00012`` = ``12``), so ids may hold underscores; a trailing
     ``_<digits>`` after the class is an instance number and is not part of the class.
 
     Returns:
-        ``(normalised id, class)``, or ``None`` when no prefix names an image.
+        ``(normalised id, class)``, or ``None`` when no prefix names an image. A class that
+        is not UTF-8 is returned in its printable form (``caf\xe9``), as a recipe names it.
     """
     cuts = [i for i, ch in enumerate(stem) if ch == "_"]
     for i in reversed(cuts):
         iid, rest = _norm_id(stem[:i]), stem[i + 1 :]
         if iid in image_ids and rest:
             m = _INSTANCE_SUFFIX.match(rest)
-            return iid, (m["cls"] if m else rest)
+            return iid, shown(m["cls"] if m else rest)  # a class name is text: printable
     return None
 
 
@@ -228,16 +250,17 @@ class MaskFolder(Source):
         encoding: MaskEncoding = "auto",
         name: str | None = None,
     ) -> None:
-        super().__init__(name or Path(image_dir).name)
+        super().__init__(name or shown(Path(image_dir).name))
         if encoding not in ("auto", "binary", "soft", "labels"):
             raise MaskError(
                 f"{self.name}: encoding must be 'auto', 'binary', 'soft' or 'labels', "
                 f"got {encoding!r}"
             )
-        self.image_dir, self.mask_dir = str(image_dir), str(mask_dir)
+        self.image_dir, self.mask_dir = os.fsdecode(image_dir), os.fsdecode(mask_dir)
         self.resize_masks, self.min_area = resize_masks, float(min_area)
         self.encoding: MaskEncoding = encoding
         self._masks: dict[str, list[str]] = {}  # image key -> class mask files
+        self._files: dict[str, str] = {}  # object id (without #k) -> its mask file
 
     def _images(self) -> tuple[dict[str, Path], list[Path]]:
         """Images by normalised id, and the mask files."""
@@ -249,7 +272,7 @@ class MaskFolder(Source):
                 continue  # masks beside their images
             images.setdefault(_norm_id(f.stem), f)
         if not images:
-            raise EmptySplitError(f"{self.image_dir}: no images")
+            raise EmptySplitError(f"{shown(self.image_dir)}: no images")
         return images, mask_files
 
     def _named(
@@ -266,10 +289,10 @@ class MaskFolder(Source):
 
     def _unnamed(self, m: Path) -> str:
         if "_" not in m.stem:
-            return f"{m}: mask name is not <id>_<class>.png or <id>_<class>_<k>.png"
+            return f"{shown(m)}: mask name is not <id>_<class>.png or <id>_<class>_<k>.png"
         return (
-            f"{m}: names image id {m.stem.split('_')[0]} (or a longer prefix), which is not "
-            f"the stem of an image in {self.image_dir}"
+            f"{shown(m)}: names image id {shown(m.stem.split('_')[0])} (or a longer prefix), "
+            f"which is not the stem of an image in {shown(self.image_dir)}"
         )
 
     def list_categories(self) -> list[str]:
@@ -279,6 +302,7 @@ class MaskFolder(Source):
         return sorted({n[1] for n in named if n is not None})
 
     def scan(self, class_set: ClassSet | None, bad: BadSampleLog) -> SourceIndex:
+        max_image_pixels()  # a bad BLINDKIT_MAX_IMAGE_PIXELS stops here, never skipped per image
         if class_set is None:
             raise DataError(f"{self.name}: MaskFolder needs a class set")
         images, mask_files = self._images()
@@ -289,11 +313,11 @@ class MaskFolder(Source):
             set(class_set.resolve(cats, self.mask_dir, strict=False).values()) if cats else set()
         )
         if not targets:
-            raise EmptySplitError(f"{self.mask_dir}: no <id>_<class>.png masks found")
+            raise EmptySplitError(f"{shown(self.mask_dir)}: no <id>_<class>.png masks found")
         index = SourceIndex(classes=sorted(targets), categories=sorted(classes))
-        self._masks = {}
+        self._masks, self._files = {}, {}
         for iid, f in sorted(images.items()):
-            ref = ImageRef(relative_key(f, self.image_dir), str(f), iid)
+            ref = ImageRef(_key(f, self.image_dir), str(f), shown(iid))
             files: list[str] = []
             objs: list[ObjectRef] = []
             for cls, m in per_image.get(iid, []):
@@ -308,7 +332,8 @@ class MaskFolder(Source):
                 if not bool((areas > 0).any()):
                     continue
                 files.append(str(m))
-                key = relative_key(m, self.mask_dir)
+                key = _key(m, self.mask_dir)
+                self._files[key] = str(m)
                 several = int((areas > 0).sum()) > 1
                 objs += [
                     ObjectRef(ref, f"{key}#{k + 1}" if several else key, cls, float(a))
@@ -337,7 +362,7 @@ class MaskFolder(Source):
         except DataError as exc:
             return [str(exc)]
         if not mask_files:
-            return [f"{self.mask_dir}: no mask PNGs"]
+            return [f"{shown(self.mask_dir)}: no mask PNGs"]
         unnamed = [m for m in mask_files if split_mask_name(m.stem, images) is None]
         if unnamed:
             problems.append(f"{self._unnamed(unnamed[0])} ({len(unnamed)} of {len(mask_files)})")
@@ -354,7 +379,8 @@ class MaskFolder(Source):
                 continue
             if tuple(labels.shape) != (h, w):
                 problems.append(
-                    f"{m}: mask is {labels.shape[0]}x{labels.shape[1]} but its image is {h}x{w} "
+                    f"{shown(m)}: mask is {labels.shape[0]}x{labels.shape[1]} but its image is "
+                    f"{h}x{w} "
                     "(set resize_masks: true to resize)"
                 )
         return problems
@@ -364,7 +390,7 @@ class MaskFolder(Source):
             return mask
         if not self.resize_masks:
             raise MaskError(
-                f"{file}: mask is {mask.shape[1]}x{mask.shape[2]} but its image is "
+                f"{shown(file)}: mask is {mask.shape[1]}x{mask.shape[2]} but its image is "
                 f"{size[0]}x{size[1]} (set resize_masks=True to resize)"
             )
         return F.interpolate(mask[None], size=size, mode="nearest-exact")[0]
@@ -372,7 +398,7 @@ class MaskFolder(Source):
     def load_class_mask(self, ref: ImageRef, size: tuple[int, int]) -> Tensor:
         files = self._masks.get(ref.key)
         if not files:
-            raise MaskError(f"{self.name}: image {ref.path} has no class mask")
+            raise MaskError(f"{self.name}: image {shown(ref.path)} has no class mask")
         out = torch.zeros(1, *size)
         for f in files:
             out = torch.maximum(out, self._fit(read_mask(f, encoding=self.encoding), size, f))
@@ -386,7 +412,7 @@ class MaskFolder(Source):
         out = []
         for obj in objects:
             rel, _, k = obj.object_id.partition("#")
-            f = str(Path(self.mask_dir) / rel)
+            f = self._files.get(rel) or str(Path(self.mask_dir) / rel)
             labels = read_mask_labels(f, self.encoding)
             mask = (labels == int(k)) if k else (labels > 0)
             out.append(crop_to_mask(image, self._fit(mask.float()[None], size, f), f))

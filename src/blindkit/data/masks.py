@@ -27,8 +27,6 @@ colour is one instance).
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -36,7 +34,8 @@ import torch
 from torch import Tensor
 
 from blindkit.data.errors import MaskError
-from blindkit.data.io import decode_raw
+from blindkit.data.io import PathArg, decode_raw
+from blindkit.files import shown
 
 __all__ = ["MAX_LABELS", "MaskEncoding", "read_mask", "read_mask_labels"]
 
@@ -76,7 +75,7 @@ def _drop_alpha(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _colour_labels(arr: np.ndarray, path: Path) -> np.ndarray:
+def _colour_labels(arr: np.ndarray, path: str) -> np.ndarray:
     """Each distinct non-black colour of ``(H, W, 3)`` is one label, in order of colour value."""
     a = arr.astype(np.int64)
     key = (a[:, :, 0] << 42) | (a[:, :, 1] << 21) | a[:, :, 2]
@@ -92,11 +91,9 @@ def _colour_labels(arr: np.ndarray, path: Path) -> np.ndarray:
     return labels
 
 
-def _grey_labels(arr: np.ndarray, path: Path, threshold: float) -> np.ndarray:
+def _grey_labels(arr: np.ndarray, path: str, threshold: float) -> np.ndarray:
     """Rules 3-5 for a single-channel mask."""
     full = _full_scale(arr)
-    if arr.dtype.kind == "f" and not np.isfinite(arr).all():
-        raise MaskError(f"{path}: mask has non-finite values")
     nonzero = arr[arr > 0]
     if nonzero.size == 0:
         return np.zeros(arr.shape, np.int32)
@@ -116,7 +113,7 @@ def _grey_labels(arr: np.ndarray, path: Path, threshold: float) -> np.ndarray:
     )
 
 
-def _explicit(arr: np.ndarray, path: Path, encoding: str, threshold: float) -> np.ndarray:
+def _explicit(arr: np.ndarray, path: str, encoding: str, threshold: float) -> np.ndarray:
     if encoding == "binary":
         grey = arr if arr.ndim == 2 else arr.max(axis=2)
         return np.asarray(grey > 0, dtype=np.int32)
@@ -142,7 +139,7 @@ def _explicit(arr: np.ndarray, path: Path, encoding: str, threshold: float) -> n
 
 def labels_from_array(
     arr: np.ndarray,
-    path: str | os.PathLike[str],
+    path: PathArg,
     encoding: MaskEncoding = "auto",
     threshold: float = 0.5,
 ) -> np.ndarray:
@@ -150,20 +147,22 @@ def labels_from_array(
 
     Args:
         arr: ``(H, W)`` or ``(H, W, C)`` pixels.
-        path: the file, for messages.
+        path: the file, for messages (any name the OS takes; shown escaped).
         encoding: ``"auto"`` (the module's rules), ``"binary"``, ``"soft"`` or ``"labels"``.
         threshold: fraction of full scale above which a soft mask is on.
 
     Raises:
         MaskError: the values fit no rule (naming the file and the values found).
     """
-    p = Path(path)
+    p = shown(path)
     if encoding not in _ENCODINGS:
         raise MaskError(
             f"{p}: mask encoding must be one of {', '.join(_ENCODINGS)}, got {encoding!r}"
         )
     if arr.dtype not in (np.uint8, np.uint16, np.float32, np.float64):
         raise MaskError(f"{p}: unsupported mask pixel type {arr.dtype}")
+    if arr.dtype.kind == "f" and not np.isfinite(arr).all():
+        raise MaskError(f"{p}: holds NaN or infinite pixels")
     if arr.ndim == 3 and arr.shape[2] not in (1, 2, 3, 4):
         raise MaskError(f"{p}: unsupported mask channel count {arr.shape[2]}")
     arr = _drop_alpha(arr)
@@ -178,7 +177,7 @@ def labels_from_array(
 
 
 def read_mask_labels(
-    path: str | os.PathLike[str], encoding: MaskEncoding = "auto", threshold: float = 0.5
+    path: PathArg, encoding: MaskEncoding = "auto", threshold: float = 0.5
 ) -> Tensor:
     """Read a mask file as ``(H, W)`` int64 instance labels (0 = background).
 
@@ -189,9 +188,7 @@ def read_mask_labels(
     return torch.from_numpy(labels_from_array(arr, path, encoding, threshold).astype(np.int64))
 
 
-def read_mask(
-    path: str | os.PathLike[str], threshold: float = 0.5, encoding: MaskEncoding = "auto"
-) -> Tensor:
+def read_mask(path: PathArg, threshold: float = 0.5, encoding: MaskEncoding = "auto") -> Tensor:
     """Read a mask file as binary ``(1, H, W)`` float: the union of its instances.
 
     Raises:

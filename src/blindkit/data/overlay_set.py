@@ -41,6 +41,7 @@ from torch.utils.data import Dataset
 from blindkit.data.errors import DataError, OverlaySetError
 from blindkit.data.io import read_image, write_png
 from blindkit.data.masks import read_mask
+from blindkit.files import os_reason, shown
 from blindkit.outputs import move_into, sibling
 
 __all__ = [
@@ -129,16 +130,27 @@ def write_overlay_set(
     try:
         new = sibling(root, "writing")
     except OSError as exc:
-        raise OverlaySetError(f"cannot write beside {root}: {exc}") from None
+        raise OverlaySetError(f"cannot write beside {shown(root)}: {_reason(exc)}") from exc
     try:
-        _write_samples(new, samples, meta, seed)
-        try:  # the manifest last: a folder caught half-way never looks like a complete set
+        try:
+            _write_samples(new, samples, meta, seed)
+            # The manifest last: a folder caught half-way never looks like a complete set.
             move_into(new, root, (*_SET_FOLDERS, MANIFEST))
-        except OSError as exc:
-            raise OverlaySetError(f"cannot write {root}: {exc}") from None
+        except OSError as exc:  # a full disk, a read-only folder: the OS's reason, the set named
+            raise OverlaySetError(f"cannot write {shown(root)}: {_reason(exc)}") from exc
     finally:
         shutil.rmtree(new, ignore_errors=True)
     return root
+
+
+def _reason(exc: OSError) -> str:
+    """The OS's reason behind ``exc`` (a :class:`~blindkit.files.FileError` keeps it below)."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.errno is not None:
+            return os_reason(seen)
+        seen = seen.__cause__
+    return os_reason(exc)
 
 
 def check_overlay_set_out(out_dir: str | os.PathLike[str], overwrite: bool = False) -> None:
@@ -150,24 +162,25 @@ def check_overlay_set_out(out_dir: str | os.PathLike[str], overwrite: bool = Fal
     """
     root = Path(out_dir)
     if root.exists() and not root.is_dir():
-        raise OverlaySetError(f"{root} is a file, not a folder")
+        raise OverlaySetError(f"{shown(root)} is a file, not a folder")
     manifest_path = root / MANIFEST
     if manifest_path.exists() and not overwrite:
         raise OverlaySetError(
-            f"{manifest_path} already exists: an evaluation set is written once; "
-            "choose a new folder or pass overwrite=True"
+            f"{shown(manifest_path)} already exists: an evaluation set is written once; "
+            "choose a new folder or pass --overwrite (overwrite=True)"
         )
     if not overwrite:
         for name in _SET_FOLDERS:
             if (root / name).exists():
                 raise OverlaySetError(
-                    f"{root / name} already exists but {root} holds no overlay set (no "
-                    f"{MANIFEST}); choose a new folder or pass overwrite=True"
+                    f"{shown(root / name)} already exists but {shown(root)} holds no overlay "
+                    f"set (no {MANIFEST}); choose a new folder or pass --overwrite "
+                    "(overwrite=True)"
                 )
     for parent in (root, *root.parents):
         if parent.exists():
             if not parent.is_dir():
-                raise OverlaySetError(f"cannot write {root}: {parent} is a file")
+                raise OverlaySetError(f"cannot write {shown(root)}: {shown(parent)} is a file")
             break
 
 

@@ -25,13 +25,14 @@ import torch
 from torch.utils.data import Sampler
 
 from blindkit.data.overlay import Overlay, OverlayParams
+from blindkit.files import key_bytes
 
 __all__ = ["EpochSampler", "per_sample_params", "sample_seed", "torch_rng_seeded"]
 
 
 def sample_seed(*parts: int | str) -> int:
     """A 63-bit seed mixed from ``parts`` (hashed: neighbouring inputs give unrelated seeds)."""
-    text = ":".join(str(p) for p in parts).encode()
+    text = key_bytes(":".join(str(p) for p in parts))
     return int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "big") >> 1
 
 

@@ -27,6 +27,7 @@ from torch import Tensor
 from blindkit.data.class_sets import ClassSet
 from blindkit.data.errors import BadImageError, DataError, MaskError
 from blindkit.data.io import read_image
+from blindkit.files import key_bytes
 from blindkit.registry import REGISTRY
 
 __all__ = [
@@ -167,7 +168,7 @@ class HeldOutSplit:
         """Whether the image with this key is held out."""
         if self._keys is not None:
             return key in self._keys
-        digest = hashlib.sha1(f"{self.seed}:{key}".encode()).digest()
+        digest = hashlib.sha1(key_bytes(f"{self.seed}:{key}")).digest()
         return int.from_bytes(digest[:8], "big") < self.fraction * 2**64
 
 

@@ -8,9 +8,9 @@
 
 Both run in eval mode with ``update=False``, so the EMA codebook update and its
 data-dependent branches are never traced: the exported graph is encode, nearest-code
-search (``argmin``), lookup, decode. The input is ``image``: ``(B, 3, H, W)`` float32 in
-``[0, 1]``, H and W multiples of 8; batch, height and width are dynamic
-(``torch.export`` dimensions ``batch``, ``8*h8``, ``8*w8``).
+search (``argmin``), lookup, decode. The input is ``image``: ``(B, C, H, W)`` float32 in
+``[0, 1]``, C the network's ``in_channels`` (3 for RGB), H and W multiples of 8; batch,
+height and width are dynamic (``torch.export`` dimensions ``batch``, ``8*h8``, ``8*w8``).
 
 Formats:
 
@@ -22,19 +22,20 @@ Formats:
 * ``"torchscript"``: ``torch.jit.trace``, kept for existing users; torch 2.13 deprecates
   TorchScript, prefer ``pt2``.
 
-The network's config and the part are stored in the file (ONNX ``metadata_props``; extra
-file ``blindkit.json`` of ``pt2`` and TorchScript archives). The file is written beside
-``out`` first and renamed over it only when complete, so a failed export never leaves a
-broken or half-replaced file.
+The network's config, the part and the real input and output shapes
+(:func:`export_metadata`) are stored in the file (ONNX ``metadata_props``; extra file
+``blindkit.json`` of ``pt2`` and TorchScript archives). The file is serialised in memory and
+written through :func:`blindkit.files.write_bytes` (a temporary file renamed over ``out``),
+so a failed export, a full disk or a kill never leaves a broken or half-replaced file, and
+any name the OS takes works.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import logging
-import os
-import tempfile
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -44,6 +45,7 @@ import torch
 from torch import Tensor, nn
 
 from blindkit.errors import BlindkitError
+from blindkit.files import check_new, shown, write_bytes
 from blindkit.models.vqvae2 import VQVAE2, LatentEncoder
 
 __all__ = [
@@ -55,6 +57,7 @@ __all__ = [
     "ExportPart",
     "Reconstructor",
     "dynamic_shapes",
+    "export_metadata",
     "export_model",
     "export_module",
     "export_program",
@@ -101,23 +104,22 @@ def dynamic_shapes() -> dict[str, dict[int, Any]]:
     return {"x": {0: batch, 2: 8 * h8, 3: 8 * w8}}
 
 
-def _metadata(net: VQVAE2, part: ExportPart) -> dict[str, str]:
+def export_metadata(net: VQVAE2, part: ExportPart) -> dict[str, str]:
+    """What an exported file says of itself: the part, the net config, input and output shapes.
+
+    The shapes carry the network's own channel count (``(B, 1, H, W)`` for a grey model).
+    """
+    chans = net.in_channels
     return {
         "blindkit_part": part,
         "blindkit_net_config": json.dumps(net.config, sort_keys=True),
-        "blindkit_input": "image: (B, 3, H, W) float32 in [0, 1], H and W multiples of 8",
+        "blindkit_input": f"image: (B, {chans}, H, W) float32 in [0, 1], H and W multiples of 8",
         "blindkit_output": (
             f"latent: (B, {net.latent_channels}, H/4, W/4)"
             if part == "encoder"
-            else "reconstruction: (B, 3, H, W) in [0, 1]"
+            else f"reconstruction: (B, {chans}, H, W) in [0, 1]"
         ),
     }
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 def _first_line(exc: BaseException) -> str:
@@ -158,17 +160,19 @@ def export_model(
     part: ExportPart = "encoder",
     example_size: int = 64,
     opset: int = ONNX_OPSET,
+    overwrite: bool = True,
 ) -> Path:
     """Trace ``net`` and write it to ``out``.
 
     Args:
         net: the network (put in eval mode; its weights are not changed).
-        out: the output file (parent folders are created; an existing file is replaced only
-            when the new one is complete).
+        out: the output file, any name the OS takes (parent folders are created; an existing
+            file is replaced, with ``overwrite``, only when the new one is complete).
         format: ``"onnx"``, ``"pt2"`` or ``"torchscript"``.
         part: ``"encoder"`` (x -> e) or ``"full"`` (x -> reconstruction).
         example_size: side of the example input used for tracing (a multiple of 8).
         opset: ONNX opset, in :data:`ONNX_OPSETS`.
+        overwrite: replace an existing ``out`` (``blindkit export`` passes ``--overwrite``).
 
     Returns:
         The written path.
@@ -176,6 +180,8 @@ def export_model(
     Raises:
         ExportError: an unknown format or part, a bad opset or example size, or the exporter
             failed (one line; the exporter's own error is chained).
+        blindkit.files.FileError: ``out`` exists (without ``overwrite``) or cannot be
+            written (names it and the OS's reason).
     """
     if example_size % 8:
         raise ExportError(f"example_size must be a multiple of 8, got {example_size}")
@@ -187,42 +193,36 @@ def export_model(
         )
     module = export_module(net.eval(), part)  # also checks part
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_new(out, overwrite)  # before the work of tracing
     device = next(net.parameters()).device
     example = torch.rand(2, net.in_channels, example_size, example_size, device=device)
-    meta = _metadata(net, part)
+    meta = export_metadata(net, part)
     output_name = "latent" if part == "encoder" else "reconstruction"
-    fd, name = tempfile.mkstemp(prefix=f".{out.name}.partial-", suffix=out.suffix, dir=out.parent)
-    os.close(fd)
-    tmp = Path(name)
+    buf = io.BytesIO()
     try:
         with torch.no_grad(), _quiet():
             if format == "onnx":
-                _export_onnx(net, part, example, tmp, output_name, opset, meta)
+                _export_onnx(net, part, example, buf, output_name, opset, meta)
             elif format == "pt2":
                 program = export_program(net, part, example)
-                torch.export.save(program, tmp, extra_files={"blindkit.json": json.dumps(meta)})
+                torch.export.save(program, buf, extra_files={"blindkit.json": json.dumps(meta)})
             else:
                 traced = torch.jit.trace(module, example, check_trace=False)
-                torch.jit.save(traced, str(tmp), _extra_files={"blindkit.json": json.dumps(meta)})
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's file is private (0600)
-        os.replace(tmp, out)
+                torch.jit.save(traced, buf, _extra_files={"blindkit.json": json.dumps(meta)})
     except ExportError:
         raise
     except Exception as exc:
         raise ExportError(
-            f"exporting the {part} to {out} as {format} failed: {_first_line(exc)}"
+            f"exporting the {part} to {shown(out)} as {format} failed: {_first_line(exc)}"
         ) from exc
-    finally:
-        tmp.unlink(missing_ok=True)
-    return out
+    return write_bytes(out, buf.getvalue(), overwrite=overwrite)
 
 
 def _export_onnx(
     net: VQVAE2,
     part: ExportPart,
     example: Tensor,
-    out: Path,
+    out: io.BytesIO,
     output_name: str,
     opset: int,
     meta: dict[str, str],
@@ -251,4 +251,4 @@ def _export_onnx(
     for key, value in meta.items():
         prop = model.metadata_props.add()
         prop.key, prop.value = key, value
-    onnx.save(model, str(out))
+    onnx.save(model, out)

@@ -37,11 +37,13 @@ from blindkit import images as image_files
 from blindkit.data import io as data_io
 from blindkit.data.errors import DataError
 from blindkit.errors import BlindkitError
+from blindkit.files import not_writable, os_reason, shown
 from blindkit.models.vqvae2 import VQVAE2
 
 __all__ = [
     "IMAGE_SUFFIXES",
     "PRECISIONS",
+    "OutputWriteError",
     "Precision",
     "RemovalError",
     "check_out_dir",
@@ -165,28 +167,49 @@ def read_image(path: str | Path) -> Tensor:
         raise RemovalError(f"cannot read input image: {exc}") from None
 
 
+class OutputWriteError(RemovalError):
+    """One output file could not be written: its path and the OS's reason.
+
+    The path may be in the staging folder; :func:`~blindkit.evaluation.removal_batch.remove_objects`
+    names the output's final place instead.
+    """
+
+    def __init__(self, path: str | Path, reason: str) -> None:
+        self.path, self.reason = Path(path), reason
+        super().__init__(f"cannot write {shown(self.path)}: {reason}")
+
+
+def _read_only(folder: Path) -> bool:
+    import os
+
+    try:
+        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
+
+
 def write_image(path: str | Path, image: Tensor) -> Path:
     """Write a ``(3, H, W)`` float image in ``[0, 1]`` as an 8-bit PNG.
 
     Raises:
-        RemovalError: the file cannot be written.
+        OutputWriteError: the file cannot be written.
     """
     try:
         return data_io.write_png(path, image)
     except (DataError, OSError) as exc:
-        raise RemovalError(f"could not write {path}: {exc}") from None
+        raise OutputWriteError(path, os_reason(exc)) from exc
 
 
 def write_uint8(path: str | Path, pixels: np.ndarray) -> Path:
     """Write ``(H, W, C)`` uint8 pixels in OpenCV's channel order (``to_uint8``) as a PNG.
 
     Raises:
-        RemovalError: the file cannot be written.
+        OutputWriteError: the file cannot be written.
     """
     try:
         return image_files.write_uint8(path, pixels)
     except (cv2.error, OSError) as exc:
-        raise RemovalError(f"could not write {path}: {exc}") from None
+        raise OutputWriteError(path, os_reason(exc)) from exc
 
 
 def collect_images(inputs: Iterable[str | Path]) -> list[Path]:
@@ -230,11 +253,14 @@ def check_out_dir(out_dir: str | Path) -> None:
                 what = (
                     "is a file, not a folder"
                     if parent == out_dir
-                    else f"is under the file {parent}"
+                    else f"is under the file {shown(parent)}"
                 )
-                raise RemovalError(f"--out {out_dir} {what}")
-            if not os.access(parent, os.W_OK | os.X_OK):
-                raise RemovalError(f"--out {out_dir}: the folder {parent} is not writable")
+                raise RemovalError(f"--out {shown(out_dir)} {what}")
+            if not os.access(parent, os.W_OK | os.X_OK) or _read_only(parent):
+                raise RemovalError(
+                    f"--out {shown(out_dir)}: the folder {shown(parent)} is not writable: "
+                    f"{not_writable(parent)}"
+                )
             return
 
 
@@ -262,8 +288,8 @@ def plan_outputs(
                 )
     images = collect_images(inputs)
     for p in images:  # fail before any work on a file OpenCV has no decoder for
-        if not cv2.haveImageReader(str(p)):
-            raise RemovalError(f"cannot read {p}: not an image file OpenCV can decode")
+        if not data_io.is_image_file(p):  # reads the signature: any name the OS takes
+            raise RemovalError(f"cannot read {shown(p)}: not an image file OpenCV can decode")
     return images, _output_paths(images, out_dir, overwrite)
 
 

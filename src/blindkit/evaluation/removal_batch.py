@@ -28,9 +28,11 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
+from blindkit.checkpoint import source_of
 from blindkit.data.io import to_uint8
 from blindkit.evaluation.removal import (
     PRECISIONS,
+    OutputWriteError,
     RemovalError,
     finish,
     plan_outputs,
@@ -39,6 +41,7 @@ from blindkit.evaluation.removal import (
     run_network,
     write_uint8,
 )
+from blindkit.files import os_reason, shown
 from blindkit.models.vqvae2 import VQVAE2
 
 __all__ = ["BUFFER_BATCHES", "PreparedImages", "remove_objects", "run_batched"]
@@ -119,7 +122,7 @@ def run_batched(
     Raises:
         RemovalError: an input cannot be read or an output cannot be written.
     """
-    from tqdm import tqdm
+    from blindkit.progress import bar as progress_bar
 
     dev = torch.device(device)
     loader: DataLoader[Item] = DataLoader(
@@ -134,7 +137,7 @@ def run_batched(
     waiting = 0
     pending: deque[Future[Path]] = deque()
     pool = ThreadPoolExecutor(max_workers=workers) if workers > 0 else None
-    bar = tqdm(total=len(images), desc="remove", unit="img", disable=not progress)
+    bar = progress_bar(total=len(images), desc="remove", unit="img", disable=not progress)
 
     def settle(keep: int) -> None:
         while len(pending) > keep:
@@ -228,9 +231,12 @@ def remove_objects(
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     images, targets = plan_outputs(inputs, out_dir, overwrite)
-    if net.in_channels != 3:
+    if net.in_channels != 3:  # every image is read as RGB (read_image)
+        source = source_of(net)
         raise RemovalError(
-            f"remove works on RGB images; the model expects {net.in_channels} channels"
+            f"{shown(source) if source else 'the model'}: the network takes "
+            f"{net.in_channels}-channel images; {shown(images[0])} holds 3-channel images "
+            "(remove reads every image as RGB)"
         )
     net = net.to(device).eval()
     # Channels-last convolutions: measured 1.2-1.4x faster on CPU (oneDNN), fp32 and bf16.
@@ -241,8 +247,11 @@ def remove_objects(
         with StagedFolder(out_dir) as staged:
             tmp = [staged.path(t.name) for t in targets]
             run_batched(net, images, tmp, size, batch_size, workers, precision, device, progress)
+    except OutputWriteError as exc:  # named at its final place, not in the staging folder
+        final = Path(out_dir) / exc.path.name
+        raise RemovalError(f"cannot write {shown(final)}: {exc.reason}") from exc
     except OSError as exc:  # the staging folder or the final rename
-        raise RemovalError(f"could not write into {out_dir}: {exc}") from None
+        raise RemovalError(f"cannot write into {shown(out_dir)}: {os_reason(exc)}") from exc
     finally:
         if fast:  # the caller's network as it was
             cast(Any, net).to(memory_format=torch.contiguous_format)

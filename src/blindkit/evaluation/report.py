@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from blindkit.files import shown_text, write_text
 from blindkit.images import make_grid, write_png
 
 __all__ = ["GRID_COLUMNS", "grid_columns", "render_report", "save_class_grid", "write_report"]
@@ -284,8 +285,12 @@ def render_report(metrics: dict[str, Any], grid_files: dict[str, Path] | None = 
 def write_report(
     metrics: dict[str, Any], path: str | Path, grid_files: dict[str, Path] | None = None
 ) -> Path:
-    """Write :func:`render_report` to ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render_report(metrics, grid_files))
-    return path
+    r"""Write :func:`render_report` to ``path`` (UTF-8; replaced atomically if it exists).
+
+    A file name in the metrics that is not UTF-8 is written as ``\xNN`` (its printable form).
+
+    Raises:
+        FileError: the file cannot be written (naming it and the OS's reason).
+    """
+    text = shown_text(render_report(metrics, grid_files))
+    return write_text(Path(path), text, overwrite=True)

@@ -48,6 +48,7 @@ from blindkit.evaluation.sources import (
     recipe_sources,
 )
 from blindkit.evaluation.spatial_probe import SPATIAL_FEATURES, SpatialProbeLatents
+from blindkit.files import file_error, os_reason, shown, write_text
 from blindkit.models.vqvae2 import VQVAE2, VQVAE2Encoding
 from blindkit.outputs import move_into, sibling
 
@@ -118,7 +119,7 @@ def _run_class(
     reference: bool,
     spatial: bool,
 ) -> _ClassState:
-    from tqdm import tqdm
+    from blindkit.progress import bar as progress_bar
 
     encoders = [*nets, *([REFERENCE_KEY] if reference else [])]
     keys = [*encoders, *(r.key for r in restorers)]
@@ -128,7 +129,7 @@ def _run_class(
         features={k: ProbeFeatures(pooling).to(device) for k in encoders},
         latents={k: SpatialProbeLatents().to(device) for k in encoders} if spatial else {},
     )
-    for x_c, x_o, m in tqdm(
+    for x_c, x_o, m in progress_bar(
         source.batches(),
         total=len(source) or None,
         desc=f"evaluate {source.class_name}",
@@ -226,6 +227,23 @@ def _summary(images: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _check_channels(
+    nets: dict[str, tuple[VQVAE2, Any]], sources: list[EvalSource], data: str
+) -> None:
+    """Refuse, before any work, images whose channels a network does not take.
+
+    Raises:
+        EvaluationError: names the checkpoint, the images and both channel counts.
+    """
+    for net, path in nets.values():
+        for source in sources:
+            if source.channels is not None and source.channels != net.in_channels:
+                raise EvaluationError(
+                    f"{shown(path)}: the network takes {net.in_channels}-channel images; "
+                    f"{shown(data)} holds {source.channels}-channel images"
+                )
+
+
 def evaluate(
     ckpt: str | Path,
     overlay_set: str | Path | None = None,
@@ -291,6 +309,8 @@ def evaluate(
     else:
         assert config is not None
         sources, data_info = recipe_sources(config, max_images)
+    given = {MODEL_KEY: ckpt, BASELINE_KEY: baseline_ckpt}
+    _check_channels({k: (net, given[k]) for k, net in nets.items()}, sources, data_info["path"])
     restorers: list[Restorer] = [
         IdentityRestorer(),
         OpenCVInpainter("telea", inpaint_radius),
@@ -361,10 +381,18 @@ def write_outputs(
     results intact.
     """
     target = Path(out_dir)
-    tmp = sibling(target, "writing")
+    try:
+        tmp = sibling(target, "writing")
+    except OSError as exc:
+        raise file_error(f"cannot write into {shown(target)}: {os_reason(exc)}", exc) from exc
     try:
         written = _write_outputs(metrics, grids, tmp)
         move_into(tmp, target, [p.name for p in written.values()] + _grid_names(written, tmp))
+    except OSError as exc:  # named at its final place, not in the staging folder
+        failed = getattr(exc, "path", None) or getattr(exc, "filename", None)
+        name = Path(os.fsdecode(failed)).name if failed else ""
+        where = target / name if name and not name.startswith(".") else target
+        raise file_error(f"cannot write {shown(where)}: {os_reason(exc)}", exc) from exc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return {k: target / p.name for k, p in written.items()}
@@ -379,7 +407,8 @@ def _write_outputs(
     metrics: dict[str, Any], grids: dict[str, list[list[Tensor]]], out: Path
 ) -> dict[str, Path]:
     paths = {"metrics": out / "metrics.json"}
-    paths["metrics"].write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    text = json.dumps(metrics, indent=2, allow_nan=False) + "\n"
+    paths["metrics"] = write_text(paths["metrics"], text, overwrite=True)
     grid_files: dict[str, Path] = {}
     for name, cols in grids.items():
         if cols and cols[0]:

@@ -39,12 +39,14 @@ class EvalSource:
         compose: turns a loader batch without ``overlay`` into one with it (a datamodule
             that pastes the objects on the device, as :class:`~blindkit.data.BlindDataModule`
             does in ``on_after_batch_transfer``); ``None`` when batches are complete.
+        channels: channels of the images (``None``: not known before the first batch).
     """
 
     class_name: str
     loader: Any
     max_images: int | None = None
     compose: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    channels: int | None = None
 
     def __len__(self) -> int:
         """Batches :meth:`batches` will yield (for progress bars); 0 when unknown."""
@@ -78,6 +80,13 @@ class EvalSource:
             yield x_c, x_o, m
 
 
+def _channels(sample: Any, batch: bool = False) -> int | None:
+    """Channels of a sample's (or a batch's) ``image``; ``None`` when it has none."""
+    image = sample.get("image") if isinstance(sample, dict) else None
+    ndim = 4 if batch else 3
+    return int(image.shape[-3]) if isinstance(image, Tensor) and image.ndim == ndim else None
+
+
 def overlay_set_sources(
     root: str | Path, batch_size: int = 16, max_images: int | None = None
 ) -> tuple[list[EvalSource], dict[str, Any]]:
@@ -101,7 +110,9 @@ def overlay_set_sources(
         ds: Any = OverlaySet(root, class_name=name)
         if max_images is not None:
             ds = Subset(ds, range(min(max_images, len(ds))))
-        sources.append(EvalSource(name, DataLoader(ds, batch_size=batch_size, shuffle=False)))
+        channels = _channels(ds[0]) if len(ds) else None
+        loader = DataLoader(ds, batch_size=batch_size, shuffle=False)
+        sources.append(EvalSource(name, loader, channels=channels))
     size = [int(v) for v in full.manifest.get("size", [0, 0])]
     return sources, {"source": "overlay_set", "path": str(root), "size": size}
 
@@ -139,5 +150,5 @@ def recipe_sources(
         def compose(batch: dict[str, Any]) -> dict[str, Any]:
             return dict(make_pairs(batch, train=False)[0])
 
-    source = EvalSource(RECIPE_CLASS, loader, max_images, compose)
+    source = EvalSource(RECIPE_CLASS, loader, max_images, compose, _channels(first, batch=True))
     return [source], {"source": "recipe", "path": str(config), "size": size}

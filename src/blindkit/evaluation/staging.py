@@ -1,7 +1,7 @@
 """Write a folder's new files beside it first, and move them into place only when all are done.
 
 :class:`StagedFolder` gives paths in a sibling temporary folder
-(``.<name>.partial-XXXX`` next to the target; inside the target when only the target is
+(``.<name>.partial-PID-XXXX`` next to the target; inside the target when only the target is
 writable). On success, :meth:`StagedFolder.commit`
 renames the temporary folder to the target when the target does not exist yet, or moves
 each new file into the target with :func:`os.replace` (an atomic rename on one file system)
@@ -25,6 +25,7 @@ import shutil
 from pathlib import Path
 from types import TracebackType
 
+from blindkit.files import FileError, os_reason, shown
 from blindkit.outputs import sibling
 
 __all__ = ["StagedFolder"]
@@ -54,12 +55,15 @@ class StagedFolder:
 
     def __enter__(self) -> StagedFolder:
         try:
-            self._tmp = sibling(self.target, "partial")
-        except PermissionError:
-            if not self.target.is_dir():
-                raise
-            # A writable target under a read-only folder: stage inside it (same file system).
-            self._tmp = sibling(self.target / self.target.name, "partial")
+            try:
+                self._tmp = sibling(self.target, "partial")
+            except PermissionError:
+                if not self.target.is_dir():
+                    raise
+                # A writable target under a read-only folder: stage inside it (same file system).
+                self._tmp = sibling(self.target / self.target.name, "partial")
+        except OSError as exc:
+            raise FileError(f"cannot write into {shown(self.target)}: {os_reason(exc)}") from exc
         return self
 
     def __exit__(
@@ -81,7 +85,22 @@ class StagedFolder:
         return self.tmp / name
 
     def commit(self) -> list[Path]:
-        """Move the new files into the target; returns their final paths."""
+        """Move the new files into the target; returns their final paths.
+
+        Raises:
+            FileError: the OS refused a rename (the message names the target and the reason);
+                the files already moved are complete, the others are discarded.
+        """
+        try:
+            return self._commit()
+        except FileError:
+            raise
+        except OSError as exc:
+            raise FileError(
+                f"cannot move results into {shown(self.target)}: {os_reason(exc)}"
+            ) from exc
+
+    def _commit(self) -> list[Path]:
         tmp = self.tmp
         finals = [self.target / n for n in self._names if (tmp / n).exists()]
         try:
