@@ -8,7 +8,8 @@ log used to be 490 KB of them. There:
   most every :data:`LOG_INTERVAL_S` seconds;
 - :class:`~blindkit.tasks.progress_bar.LogProgressBar`, which ``blindkit fit`` puts in place
   of Lightning's default bar,
-  prints one plain line per :data:`LOG_INTERVAL_S` seconds of training and one per epoch:
+  prints a plain line at most every :data:`LOG_INTERVAL_S` seconds, one per validation and
+  one at the end:
   ``fit: epoch 0 step 120/1500 (8%) 2.1 it/s eta 10:57 loss=0.123``.
 
 Example:

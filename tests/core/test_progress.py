@@ -46,10 +46,11 @@ def test_a_log_gets_lines_not_redraws(tmp_path, monkeypatch) -> None:
     assert lines[-1].startswith("fit: epoch") and "step 5/5 (100%)" in lines[-1], lines
     assert any("train_loss=" in ln for ln in lines)
     assert len(lines) >= 5  # one per step at interval 0, plus epoch ends
+    assert lines[-1].endswith("(done)")
 
 
 def test_lines_are_rate_limited(tmp_path, monkeypatch) -> None:
-    """At the default interval a short run prints only its epoch-end lines."""
+    """At the default interval a short run prints only its last line."""
     monkeypatch.setattr("sys.stderr", io.StringIO())
     built = _trainer(tmp_path)
     for_logs(built.trainer)
@@ -59,7 +60,8 @@ def test_lines_are_rate_limited(tmp_path, monkeypatch) -> None:
     pb.file = log
     engine.run(built)
     lines = log.getvalue().splitlines()
-    assert lines and all(ln.endswith("(epoch end)") for ln in lines), lines
+    assert len(lines) == 1 and "step 5/5 (100%)" in lines[0], lines
+    assert lines[0].endswith("(done)")
 
 
 def test_a_terminal_keeps_the_bar(tmp_path, monkeypatch) -> None:

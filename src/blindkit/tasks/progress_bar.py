@@ -1,8 +1,9 @@
 """Training progress as plain lines, for logs: the bar ``blindkit fit`` uses off a terminal.
 
 :func:`for_logs` swaps Lightning's default :class:`~lightning.pytorch.callbacks.TQDMProgressBar`
-for :class:`LogProgressBar` when stderr is not a terminal (see :mod:`blindkit.progress`): one
-line per :data:`~blindkit.progress.LOG_INTERVAL_S` seconds and one per epoch, e.g.
+for :class:`LogProgressBar` when stderr is not a terminal (see :mod:`blindkit.progress`): a
+line at most every :data:`~blindkit.progress.LOG_INTERVAL_S` seconds (at a step or an epoch's
+end), one after each validation and one at the end, e.g.
 ``fit: epoch 0 step 120/1500 (8%) 2.1 it/s eta 10:57 train_loss=0.123``.
 """
 
@@ -30,7 +31,7 @@ def _clock(seconds: float) -> str:
 
 
 class LogProgressBar(ProgressBar):
-    """Training progress as plain lines, one per ``interval`` seconds and one per epoch.
+    """Training progress as plain lines: every ``interval`` seconds, per validation, at the end.
 
     Args:
         interval: seconds between two lines.
@@ -98,14 +99,21 @@ class LogProgressBar(ProgressBar):
             self._print(self._line(trainer, pl_module, ""))
 
     def on_train_epoch_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
-        """A line at the end of every epoch."""
-        self._last = time.monotonic()
-        self._print(self._line(trainer, pl_module, "epoch end"))
+        """A line at an epoch's end when ``interval`` seconds have passed since the last."""
+        now = time.monotonic()
+        if now - self._last >= self.interval:
+            self._last = now
+            self._print(self._line(trainer, pl_module, "epoch end"))
 
     def on_validation_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         """A line with the validation metrics (not during the sanity check)."""
         if not trainer.sanity_checking and trainer.state.fn == "fit":
+            self._last = time.monotonic()
             self._print(self._line(trainer, pl_module, "validated"))
+
+    def on_train_end(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
+        """The last line: where training stopped."""
+        self._print(self._line(trainer, pl_module, "done"))
 
 
 def for_logs(trainer: pl.Trainer) -> bool:
