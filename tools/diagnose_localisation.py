@@ -31,7 +31,6 @@ paper's PoseNet; one storey logit per floor, the height anchored on the predicte
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import time
@@ -50,8 +49,8 @@ from blindkit.downstream import (
     ResNetBackbone,
     pose_errors,
 )
-from blindkit.evaluation.baselines import OpenCVInpainter
 from blindkit.experiments.carpark_presets import PRESETS
+from blindkit.experiments.carpark_reference import car_masks, telea_frames
 from blindkit.experiments.carpark_stages import car_sensitivity, fit_pose, predict
 from blindkit.sim.carpark.layout import CarparkLayout
 
@@ -76,39 +75,6 @@ def _head(name: str, c: int, p, storeys: int) -> nn.Module:
     if name == "resnet4":
         return ResidualPoseHead(c, (64, 128), pool=4, hidden=p.posenet_hidden, storeys=storeys)
     raise SystemExit(f"unknown head {name!r}; choose from {HEADS}")
-
-
-def car_masks(ds: PoseFrames) -> torch.Tensor:
-    """``(N, 1, H, W)``: the union of the car instances of each of ``ds``'s frames."""
-    from pycocotools import mask as mask_utils
-
-    doc = json.loads((ds.folder / "instances.json").read_text())
-    ids = {img["file_name"]: img["id"] for img in doc["images"]}
-    h, w = ds[0]["image"].shape[-2:]
-    out = torch.zeros(len(ds), 1, h, w)
-    row = {ids[f"images/{f.name}"]: i for i, f in enumerate(ds.files)}
-    for a in doc["annotations"]:
-        i = row.get(a["image_id"])
-        if i is not None:
-            m = torch.from_numpy(mask_utils.decode(a["segmentation"]).astype("float32"))
-            out[i, 0] = out[i, 0].maximum(m)
-    return out
-
-
-def telea_frames(ds: PoseFrames, masks: torch.Tensor | None = None) -> PoseFrames:
-    """A copy of ``ds`` whose frames have every car inpainted (Telea, radius 3).
-
-    ``masks`` are ``car_masks(ds)``, computed here when not given.
-    """
-    images = torch.stack([ds[i]["image"] for i in range(len(ds))])
-    masks = car_masks(ds) if masks is None else masks
-    filled = torch.cat(
-        [OpenCVInpainter()(x, m) for x, m in zip(images.split(64), masks.split(64), strict=True)]
-    )
-    out = copy.copy(ds)
-    out.images = list(filled)
-    out.sequence = f"{ds.sequence} (Telea)"
-    return out
 
 
 HEADS = ("base", "wide", "resnet", "resnet_s", "resnet4")

@@ -29,7 +29,7 @@ def _load(tmp_path: Path, text: str) -> dict[str, _P]:
 
 
 def test_shipped_presets_have_their_names_and_types() -> None:
-    assert list(CARPARK) == ["small", "paper", "smoke"]
+    assert list(CARPARK) == ["small", "fast", "paper", "smoke", "smoke_fast"]
     assert list(QUICKSTART) == ["default", "tiny"]
     assert all(p.name == k for k, p in {**CARPARK, **QUICKSTART}.items())
     small = CARPARK["small"]

@@ -28,6 +28,7 @@ from blindkit.files import os_reason, shown, shown_text
 from blindkit.outputs import clean_stale
 from blindkit.sim.carpark import writer
 from blindkit.sim.carpark.camera import find_camera
+from blindkit.sim.carpark.distraction import LEVELS, level
 from blindkit.sim.carpark.scene import RunSpec, SimError
 from blindkit.sim.carpark.writer import CarparkData, write_pretrain, write_preview, write_run
 
@@ -62,6 +63,29 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--churn", type=float_in_range(0, 1), default=0.1, help="fraction of cars changed per run"
+    )
+    p.add_argument(
+        "--distraction",
+        choices=sorted(LEVELS),
+        default=None,
+        help="a named distraction level (sets occupancy, churn, wall bays, camera height; "
+        "the flags below override it)",
+    )
+    p.add_argument("--wall-bays", action="store_true", default=None, help="bays along the walls")
+    p.add_argument(
+        "--car-scale", type=float_in_range(0.25, 2), default=None, help="car size multiplier (1)"
+    )
+    p.add_argument(
+        "--camera-height",
+        type=float_in_range(0.1, 2.5),
+        default=None,
+        help="camera height above the floor in metres (the rig's own)",
+    )
+    p.add_argument(
+        "--steady-occupancy",
+        action="store_true",
+        default=None,
+        help="keep each run's occupancy at the day's (the default arrival rate lets it grow)",
     )
     p.add_argument("--floor-cues", action="store_true", help="colour-code the floors")
     p.add_argument("--fog", type=float_in_range(0), default=0.0, help="fog density per metre")
@@ -120,6 +144,26 @@ def _check_out(args: argparse.Namespace, runs: Sequence[str]) -> list[Path]:
     return targets
 
 
+def _with_distraction(
+    data: CarparkData, args: argparse.Namespace, argv: Sequence[str]
+) -> CarparkData:
+    """``data`` with ``--distraction``'s level, then the flags the user gave on top of it."""
+    if args.distraction is not None:
+        data = level(args.distraction).apply(data)
+        given = {a.split("=", 1)[0] for a in argv}
+        if "--occupancy" in given:
+            data = replace(data, occupancy=args.occupancy)
+        if "--churn" in given:
+            data = replace(data, churn=args.churn)
+    extra = {
+        "wall_bays": args.wall_bays,
+        "car_scale": args.car_scale,
+        "camera_height": args.camera_height,
+        "steady_occupancy": args.steady_occupancy,
+    }
+    return replace(data, **{k: v for k, v in extra.items() if v is not None})
+
+
 def main(argv: Sequence[str]) -> int:
     """Entry of ``blindkit data carpark``."""
     args = _parser().parse_args(list(argv))
@@ -143,6 +187,7 @@ def main(argv: Sequence[str]) -> int:
             batch=args.batch,
             device=args.device,
         )
+        data = _with_distraction(data, args, argv)
         cameras = [c.strip() for c in args.cameras.split(",") if c.strip()]
         for c in cameras:
             find_camera(c)

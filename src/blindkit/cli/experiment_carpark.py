@@ -15,6 +15,7 @@ from blindkit.cli.options import seed_type
 from blindkit.experiments import carpark
 from blindkit.experiments.carpark import PRESETS, run_experiment
 from blindkit.experiments.carpark_merge import merge_runs
+from blindkit.experiments.carpark_sweep import parse_levels, run_sweep
 from blindkit.files import shown_text
 
 __all__ = ["main"]
@@ -39,6 +40,14 @@ def _parser() -> argparse.ArgumentParser:
         help="train nothing: pool the seeds of these finished runs (each on its own data, "
         "e.g. --seed 0 and --seed 1) into one report in --out",
     )
+    ap.add_argument(
+        "--sweep",
+        metavar="LEVEL,LEVEL,...",
+        help="run the preset at each level of distraction (blindkit.sim.carpark.distraction: "
+        "today, busy, full, ...) in --out/<level>, and write one table per level in "
+        "--out/report.md, --out/sweep.json and the plot --out/sweep.png; levels already "
+        "finished in --out are reused",
+    )
     return ap
 
 
@@ -53,6 +62,12 @@ def main(argv: Sequence[str]) -> int:
         preset = replace(PRESETS[args.preset], seeds=args.seeds)
         if args.threads is not None:
             preset = replace(preset, threads=args.threads)
+        if args.sweep is not None:
+            if args.reuse:
+                raise ValueError("--sweep reuses finished levels by itself; leave out --reuse")
+            run_sweep(args.out, preset, parse_levels(args.sweep), args.seed)
+            print((args.out / "report.md").read_text())
+            return 0
         doc = run_experiment(args.out, preset, args.seed, args.reuse)
     except (ValueError, OSError) as exc:
         print(f"blindkit experiment carpark: error: {shown_text(str(exc))}", file=sys.stderr)

@@ -23,6 +23,13 @@ The whole chain, from nothing:
 
 With ``Preset.seeds`` (``--seeds N``) the encoders and pose models are trained with N seeds on
 the same data and every cell is a mean +- standard deviation.
+
+Every table also has the *reference* row (``Preset.reference``): the non-blind encoder + head
+trained and tested on frames with every car inpainted from its true mask
+(:mod:`blindkit.experiments.carpark_reference`), and states the measured car-pixel and
+changed-pixel fractions of its data (:mod:`blindkit.experiments.carpark_fractions`). A preset
+can keep only some cameras (``Preset.cameras``) and drop Table I (``Preset.crossfloor``): the
+``fast`` preset of the distraction sweep (:mod:`blindkit.experiments.carpark_sweep`).
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ from __future__ import annotations
 import json
 import platform
 import time
-from dataclasses import asdict
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,11 +52,13 @@ from blindkit.downstream import (
     pose_errors,
 )
 from blindkit.downstream.data import encode_dataset
+from blindkit.experiments.carpark_fractions import frame_fractions
 from blindkit.experiments.carpark_presets import PRESETS, Preset
+from blindkit.experiments.carpark_reference import telea_frames
 from blindkit.experiments.carpark_report import write_report
 from blindkit.experiments.carpark_stages import (
-    CAMERAS,
     RUNS,
+    DataChange,
     InMemoryPairs,
     fit_head,
     fit_posenet,
@@ -65,6 +74,8 @@ from blindkit.sim.carpark.layout import CarparkLayout
 __all__ = ["PRESETS", "Preset", "run_experiment"]
 
 MODELS = ("posenet", "nonblind", "blind")
+#: The reference row's model: the non-blind encoder's head on car-inpainted frames.
+REFERENCE = "reference"
 #: Tables II/III and the distractor run: the test run of each cross-run table.
 CROSSRUN = (("table2", "D1T1"), ("table_d1t3", "D1T3"), ("table3", "D2T1"))
 
@@ -72,7 +83,13 @@ Key = tuple[str, str, str]
 
 
 # --------------------------------------------------------------------------- the chain
-def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> dict[str, Any]:
+def run_experiment(
+    out: Path,
+    p: Preset,
+    seed: int = 0,
+    reuse: bool = False,
+    distraction: DataChange | None = None,
+) -> dict[str, Any]:
     """Run every stage of the experiment and write the report; returns ``results.json``.
 
     The data is rendered once (from ``seed``); the encoders and pose models are trained
@@ -86,6 +103,8 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
         reuse: keep the data and encoder checkpoints already in ``out`` (for iterating on
             the pose stage; runs missing from ``out`` are rendered); the report says which
             stages were reused.
+        distraction: the level of distraction the data is rendered at (``None``: the
+            simulator's defaults); recorded in ``results.json``.
     """
     t0 = time.perf_counter()
     if p.threads:
@@ -95,19 +114,30 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
     reused: list[str] = []
     if reuse and (out / "data" / "pretrain" / "manifest.json").is_file():
         reused.append("data")
-        rendered = make_data(out, p, seed, missing_only=True)
+        rendered = make_data(out, p, seed, missing_only=True, distraction=distraction)
         if rendered:
             log_stage(f"rendered what --reuse found missing: {', '.join(rendered)}", t0)
     else:
         log_stage("rendering data", t0)
-        make_data(out, p, seed)
+        make_data(out, p, seed, distraction=distraction)
     timings["data"] = time.perf_counter() - t0
     pairs = InMemoryPairs(out / "data" / "pretrain")
     frames: dict[Key, PoseFrames] = {}
     for run in RUNS:
-        frames[("floor", run, "centre")] = PoseFrames(out / "data" / "crossfloor", f"{run}/centre")
-        for cam in CAMERAS:
+        if p.crossfloor:
+            frames[("floor", run, "centre")] = PoseFrames(
+                out / "data" / "crossfloor", f"{run}/centre"
+            )
+        for cam in p.camera_list:
             frames[("run", run, cam)] = PoseFrames(out / "data" / "crossrun", f"{run}/{cam}")
+    if p.reference:
+        start = time.perf_counter()
+        for key in list(frames):
+            frames[(f"telea_{key[0]}", key[1], key[2])] = telea_frames(frames[key])
+        timings["telea"] = time.perf_counter() - start
+    fractions = {"fractions": frame_fractions(out / "data" / "crossrun", p.camera_list)}
+    if p.crossfloor:
+        fractions["fractions_crossfloor"] = frame_fractions(out / "data" / "crossfloor", ["centre"])
     seeds = [seed + k for k in range(p.seeds)]
     per_seed: list[dict[str, Any]] = []
     plots: dict[str, Any] = {}
@@ -139,7 +169,11 @@ def run_experiment(out: Path, p: Preset, seed: int = 0, reuse: bool = False) -> 
         "reused": reused,
         "machine": f"{platform.machine()} {platform.processor() or ''} torch {torch.__version__}, {torch.get_num_threads()} thread(s)",
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
-        "frames": {f"{k[0]}/{k[1]}/{k[2]}": len(v) for k, v in frames.items()},
+        "frames": {
+            f"{k[0]}/{k[1]}/{k[2]}": len(v) for k, v in frames.items() if "telea" not in k[0]
+        },
+        **fractions,
+        "distraction": _described(distraction),
     }
     spread = sd if len(seeds) > 1 else None
     doc = write_report(out, mean, plots, meta, spread=spread, per_seed=per_seed)
@@ -155,17 +189,26 @@ def _pose_models(
     timings: dict[str, float],
     t0: float,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Tables I-III, the distractor run and the car sensitivity of one training seed."""
+    """Tables I-III, the distractor run and the car sensitivity of one training seed.
+
+    The reference model is the non-blind encoder's head on the ``telea_*`` frames (every car
+    inpainted), trained and scored on them; the other models see the frames as rendered.
+    """
+    models = (*MODELS, REFERENCE) if p.reference else MODELS
+    encoder_of = {"nonblind": "nonblind", "blind": "blind", REFERENCE: "nonblind"}
     latents: dict[str, dict[Key, LatentFrames]] = {}
     for name, ckpt in ckpts.items():
         enc = PoseRegressionTask(str(ckpt), PoseHead(2 * p.vq_embed_dim)).encoder
-        latents[name] = {k: encode_dataset(v, enc) for k, v in frames.items()}
+        rendered = [k for k in frames if not k[0].startswith("telea_")]
+        latents[name] = {k: encode_dataset(frames[k], enc) for k in rendered}
+        if name == "nonblind" and p.reference:
+            ref = [k for k in frames if k[0].startswith("telea_")]
+            latents[REFERENCE] = {k: encode_dataset(frames[k], enc) for k in ref}
     log_stage(f"seed {seed}: latents cached; training the pose models", t0)
+    tables = ["table2", "table_d1t3", "table3"]
     results: dict[str, Any] = {
-        "table1": {},
-        "table2": {},
-        "table_d1t3": {},
-        "table3": {},
+        **({"table1": {}} if p.crossfloor else {}),
+        **{t: {} for t in tables},
         "sensitivity": {},
         "rotation": {},
         "crossrun_detail": {},
@@ -175,6 +218,8 @@ def _pose_models(
     def data_for(model: str, key: Key, training: bool = False) -> Dataset[Any]:
         # Heads train on the frames when they are augmented (the warps must reach the
         # encoder's input) and are scored on the cached latents, which are the same thing.
+        if model == REFERENCE:
+            key = (f"telea_{key[0]}", key[1], key[2])
         images = model == "posenet" or (training and p.pose_augment)
         return frames[key] if images else latents[model][key]
 
@@ -190,12 +235,13 @@ def _pose_models(
         if model == "posenet":
             task = fit_posenet(ds, epochs_pn, p, seed, storeys)  # type: ignore[arg-type]
         else:
-            task = fit_head(ckpts[model], ds, epochs_head, p, seed, storeys)  # type: ignore[arg-type]
+            ckpt = ckpts[encoder_of[model]]
+            task = fit_head(ckpt, ds, epochs_head, p, seed, storeys)  # type: ignore[arg-type]
         timings[f"fit_{model}"] = timings.get(f"fit_{model}", 0.0) + time.perf_counter() - s
         return task
 
     # Table I: cross-floor.
-    for model in MODELS:
+    for model in models if p.crossfloor else ():
         key = ("floor", "D1T1", "centre")
         train_ds = _materialise(floors_subset(data_for(model, key, training=True), 2))
         task = train(model, train_ds, p.head_epochs_floor, p.posenet_epochs_floor)
@@ -212,8 +258,8 @@ def _pose_models(
         results["table1"][model] = row
         log_stage(f"table I {model}: {json.dumps({k: round(v, 2) for k, v in row.items()})}", t0)
     # Tables II and III and the distractor run D1T3: cross-run, per camera.
-    for model in MODELS:
-        for cam in CAMERAS:
+    for model in models:
+        for cam in p.camera_list:
             # Tables II/III train on every storey: the storey term applies (Table I has one).
             task = train(
                 model,
@@ -253,6 +299,15 @@ def _pose_models(
                 t0,
             )
     return results, plots
+
+
+def _described(distraction: DataChange | None) -> dict[str, Any] | None:
+    """The distraction's settings for ``results.json`` (``None``: the simulator's defaults)."""
+    if distraction is None:
+        return None
+    if is_dataclass(distraction) and not isinstance(distraction, type):
+        return asdict(distraction)
+    return {"name": str(getattr(distraction, "name", type(distraction).__name__))}
 
 
 def _materialise(ds: Dataset[Any]) -> Dataset[Any]:

@@ -101,7 +101,24 @@ def merge_runs(out: Path, runs: Sequence[Path]) -> dict[str, Any]:
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
         "frames": docs[0].get("frames", {}),
         "replicates": replicates,
+        **_mean_fractions(docs),
     }
     spread = sd if len(per_seed) > 1 else None
     out.mkdir(parents=True, exist_ok=True)
     return write_report(out, mean, {}, meta, spread=spread, per_seed=per_seed)
+
+
+def _mean_fractions(docs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The replicates' measured car fractions, averaged (each replicate has its own data).
+
+    Only where every replicate measured them alike (runs from before issue 26 have none).
+    """
+    out: dict[str, Any] = {}
+    for key in ("fractions", "fractions_crossfloor"):
+        found = [d.get(key) for d in docs]
+        if all(isinstance(f, dict) for f in found):
+            try:
+                out[key] = aggregate(found)[0]  # type: ignore[arg-type]
+            except ValueError:
+                continue
+    return out

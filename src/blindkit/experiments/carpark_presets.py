@@ -9,13 +9,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from blindkit.experiments.presets import load_presets
+from blindkit.experiments.presets import PresetError, load_presets
 
-__all__ = ["PRESETS", "Preset"]
+__all__ = ["PRESETS", "RIG_CAMERAS", "Preset"]
 
 
 #: The pose heads a preset can put on the frozen encoders (:attr:`Preset.head`).
 HEADS = ("conv", "residual")
+#: The simulated vehicle's cameras (``blindkit.sim.carpark.camera.DEFAULT_RIG``); ``centre``
+#: is the wide one (100 degrees against the front pair's 50).
+RIG_CAMERAS = ("left", "right", "centre")
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,13 @@ class Preset:
         head: the heads on the frozen encoders: ``conv`` (:class:`~blindkit.downstream.PoseHead`,
             two convolutions) or ``residual`` (:class:`~blindkit.downstream.ResidualPoseHead`,
             two residual stages and global pooling).
+        cameras: the cameras of the cross-run tables (II, II-b, III and the car sensitivity),
+            comma-separated (:attr:`camera_list`; a string, as the preset reader of
+            :mod:`blindkit.experiments.presets` reads fixed-length tuples only).
+        crossfloor: run Table I (the cross-floor data and its models).
+        reference: add the reference row (the non-blind encoder + head trained and tested
+            on frames with every car inpainted from its true mask,
+            :mod:`blindkit.experiments.carpark_reference`).
     """
 
     name: str
@@ -93,15 +103,30 @@ class Preset:
     pose_augment: bool = False
     storey_weight: float = 0.0
     head: str = "conv"
+    cameras: str = ",".join(RIG_CAMERAS)
+    crossfloor: bool = True
+    reference: bool = True
 
     def __post_init__(self) -> None:
         if self.head not in HEADS:
-            raise ValueError(
+            raise PresetError(
                 f"preset {self.name}: head must be one of {', '.join(HEADS)}, got {self.head!r}"
             )
         if self.seeds < 1:
-            raise ValueError(f"preset {self.name}: seeds must be >= 1, got {self.seeds}")
+            raise PresetError(f"preset {self.name}: seeds must be >= 1, got {self.seeds}")
+        cams = self.camera_list
+        if not cams or any(c not in RIG_CAMERAS for c in cams) or len(set(cams)) != len(cams):
+            raise PresetError(
+                f"preset {self.name}: cameras must be distinct names from "
+                f"{', '.join(RIG_CAMERAS)}, got {self.cameras!r}"
+            )
+
+    @property
+    def camera_list(self) -> tuple[str, ...]:
+        """:attr:`cameras` as a tuple, in the rig's order (``left``, ``right``, ``centre``)."""
+        names = [c.strip() for c in self.cameras.split(",") if c.strip()]
+        return tuple(sorted(names, key=lambda c: RIG_CAMERAS.index(c) if c in RIG_CAMERAS else 99))
 
 
-#: The named presets (``small``, ``paper``, ``smoke``), read from ``presets/carpark.yaml``.
+#: The named presets (``small``, ``fast``, ``paper``, ``smoke``, ``smoke_fast``), read from ``presets/carpark.yaml``.
 PRESETS: dict[str, Preset] = load_presets(Preset, "carpark.yaml")

@@ -20,7 +20,10 @@ ROW_NAMES = {
     "posenet": "PoseNet",
     "nonblind": "Non-blind VQ-VAE + head",
     "blind": "Car-blind VQ-VAE + head",
+    "reference": "Reference: non-blind VQ-VAE + head, cars inpainted (Telea, true masks)",
 }
+#: The rows that compete for bold and the target; the reference is a bar, not a contender.
+CONTENDERS = ("posenet", "nonblind", "blind")
 
 #: Median errors (m) reported in the paper (Tables I, II and III), for comparison only.
 PAPER: dict[str, dict[str, dict[str, float]]] = {
@@ -60,8 +63,21 @@ TITLES = {
 AHEAD_RULE = (
     "Bold: the row ahead in its column, the lowest mean whose gap to the next row exceeds the "
     "sum of the two rows' standard deviations over the seeds; with one seed there is no "
-    "spread and no row is bold."
+    "spread and no row is bold. The reference row (every car inpainted from its true mask, "
+    "in training and test) is the bar of car removal and is never bold."
 )
+
+
+def columns(results: dict[str, Any], table: str) -> list[str]:
+    """The columns of ``table`` that ``results`` has (cross-run tables: its cameras)."""
+    rows = results.get(table) or {}
+    have = {c for r in rows.values() for c in r}
+    return [c for c in COLUMNS[table] if c in have]
+
+
+def tables(results: dict[str, Any]) -> list[str]:
+    """The tables of :data:`COLUMNS` that ``results`` has (no Table I without cross-floor)."""
+    return [t for t in COLUMNS if results.get(t)]
 
 
 def _cell(
@@ -80,16 +96,16 @@ def ahead_rows(
 ) -> dict[str, dict[str, str | None]]:
     """Per table and column, the row ahead (:func:`~blindkit.experiments.carpark_stats.ahead`)."""
     out: dict[str, dict[str, str | None]] = {}
-    for table, cols in COLUMNS.items():
-        rows = [m for m in ROW_NAMES if m in results[table]]
-        for col in cols:
+    for table in tables(results):
+        rows = [m for m in CONTENDERS if m in results[table]]
+        for col in columns(results, table):
             cells = {m: _cell(results, spread, (table, m, col)) for m in rows}
             out.setdefault(table, {})[col] = ahead(
                 {m: c[0] for m, c in cells.items()}, {m: c[1] for m, c in cells.items()}
             )
     sens = results.get("sensitivity", {})
-    rows = [m for m in ROW_NAMES if m in sens]
-    for col in COLUMNS["table2"]:
+    rows = [m for m in CONTENDERS if m in sens]
+    for col in columns(results, "table2"):
         cells = {m: _cell(results, spread, ("sensitivity", m, col, "median_t")) for m in rows}
         out.setdefault("sensitivity", {})[col] = ahead(
             {m: c[0] for m, c in cells.items()}, {m: c[1] for m, c in cells.items()}
@@ -106,9 +122,9 @@ def target_check(
     their standard deviations over the seeds (``False`` with one seed).
     """
     out: dict[str, dict[str, Any]] = {}
-    for table, cols in UNSEEN.items():
+    for table in tables(results):
         rows = results[table]
-        for col in cols:
+        for col in [c for c in UNSEEN[table] if c in columns(results, table)]:
             blind, sd_blind = _cell(results, spread, (table, "blind", col))
             bases = [m for m in ("posenet", "nonblind") if m in rows]
             best = min(bases, key=lambda m: rows[m][col])
@@ -134,7 +150,7 @@ def _fmt(v: float, sd: float | None, bold: bool) -> str:
 def _table(
     table: str, results: dict[str, Any], spread: dict[str, Any] | None, lead: dict[str, Any]
 ) -> list[str]:
-    cols = COLUMNS[table]
+    cols = columns(results, table)
     lines = [
         f"**{TITLES[table]}** — ours (paper)",
         "",
@@ -146,7 +162,7 @@ def _table(
             continue
         cells = []
         for c in cols:
-            ours = _fmt(*_cell(results, spread, (table, model, c)), lead[table][c] == model)
+            ours = _fmt(*_cell(results, spread, (table, model, c)), lead[table].get(c) == model)
             paper = PAPER.get(table, {}).get(model, {}).get(c)
             cells.append(f"{ours} ({paper:.2f})" if paper is not None else f"{ours} (—)")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
@@ -157,11 +173,13 @@ def _sensitivity(
     results: dict[str, Any], spread: dict[str, Any] | None, lead: dict[str, Any]
 ) -> list[str]:
     sens = results.get("sensitivity", {})
-    cols = COLUMNS["table2"]
+    cols = columns(results, "table2")
+    ratios = sensitivity_ratios(results)
     lines = [
         "**Car sensitivity** (not in the paper): median change of the predicted pose between "
         "D1T1 and D1T3 (the same views, only the cars differ), metres (6-DoF) / degrees; "
-        "the Tables II/III models",
+        "the Tables II/III models; in brackets, the translation as a ratio to the non-blind "
+        "row's",
         "",
         "| | " + " | ".join(cols) + " |",
         "|---" * (len(cols) + 1) + "|",
@@ -173,27 +191,75 @@ def _sensitivity(
         for c in cols:
             t = _fmt(
                 *_cell(results, spread, ("sensitivity", model, c, "median_t")),
-                lead["sensitivity"][c] == model,
+                lead["sensitivity"].get(c) == model,
             )
             r = _fmt(*_cell(results, spread, ("sensitivity", model, c, "median_rot")), False)
-            cells.append(f"{t} m / {r}°")
+            rel = ratios.get(model, {}).get(c)
+            cells.append(f"{t} m / {r}°" + ("" if rel is None else f" ({rel:.2f})"))
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     ratio = _sensitivity_ratio(results)
     if ratio:
         text = ", ".join(f"{c} {v:.2f}" for c, v in ratio.items())
-        lines += ["", f"Car-blind / non-blind car sensitivity (translation, means): {text}."]
+        ref = ratios.get("reference")
+        beside = (
+            ""
+            if not ref
+            else "; the reference's: " + ", ".join(f"{c} {v:.2f}" for c, v in ref.items())
+        )
+        lines += [
+            "",
+            f"Car-blind / non-blind car sensitivity (translation, means): {text}{beside}.",
+        ]
     return [*lines, ""]
+
+
+def sensitivity_ratios(results: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """Each model's car sensitivity (translation) over the non-blind row's, per camera (means)."""
+    sens = results.get("sensitivity", {})
+    if "nonblind" not in sens:
+        return {}
+    return {
+        m: {
+            c: sens[m][c]["median_t"] / max(sens["nonblind"][c]["median_t"], 1e-12)
+            for c in columns(results, "table2")
+            if c in sens[m]
+        }
+        for m in ROW_NAMES
+        if m in sens
+    }
 
 
 def _sensitivity_ratio(results: dict[str, Any]) -> dict[str, float]:
     """Car-blind over non-blind car sensitivity (translation), per camera (means)."""
-    sens = results.get("sensitivity", {})
-    if "blind" not in sens or "nonblind" not in sens:
-        return {}
-    return {
-        c: sens["blind"][c]["median_t"] / max(sens["nonblind"][c]["median_t"], 1e-12)
-        for c in COLUMNS["table2"]
-    }
+    return sensitivity_ratios(results).get("blind", {})
+
+
+def fractions_line(fractions: dict[str, Any] | None, where: str = "cross-run") -> str:
+    """One sentence: the measured car-pixel, changed and new-car fractions, per camera.
+
+    ``fractions`` is :func:`~blindkit.experiments.carpark_fractions.frame_fractions`'s.
+    """
+    if not fractions:
+        return "Car-pixel fractions: not measured."
+    parts = []
+    for cam, runs in fractions.get("car", {}).items():
+        cars = ", ".join(
+            f"{r}{' (training)' if r == 'D1T2' else ''} {100 * v:.1f} %" for r, v in runs.items()
+        )
+        changed = ", ".join(
+            f"{pair} {100 * v:.1f} %"
+            for pair, v in fractions.get("changed", {}).get(cam, {}).items()
+        )
+        new = ", ".join(
+            f"{pair} {100 * v:.1f} %" for pair, v in fractions.get("new", {}).get(cam, {}).items()
+        )
+        parts.append(f"{cam}: car pixels {cars}; changed {changed}; new cars {new}")
+    return (
+        f"Measured on the {where} frames (shares of all pixels; changed: not the same car in "
+        "both runs of the same views; new cars: cars the training run never shows): "
+        + "; ".join(parts)
+        + "."
+    )
 
 
 def _per_model(by_model: dict[str, dict[str, Any]], cell: Callable[[Any], str]) -> list[str]:
@@ -245,11 +311,7 @@ def write_report(
     lead = ahead_rows(results, spread)
     files = []
     for name, entry in sorted(plots.items()):
-        preds = [
-            (ROW_NAMES[m], entry["pred"][m])
-            for m in ("posenet", "nonblind", "blind")
-            if m in entry["pred"]
-        ]
+        preds = [(ROW_NAMES[m], entry["pred"][m]) for m in ROW_NAMES if m in entry["pred"]]
         path = plot_trajectories(
             out / "plots" / f"{name}.png", entry["truth"], preds, title=name.replace("_", " ")
         )
@@ -260,6 +322,7 @@ def write_report(
         "ahead": lead,
         "target": check,
         "sensitivity_ratio": _sensitivity_ratio(results),
+        "sensitivity_ratios": sensitivity_ratios(results),
         "paper": PAPER,
         "plots": files,
         **meta,
@@ -287,9 +350,15 @@ def write_report(
         AHEAD_RULE,
         "",
     ]
-    for table in ("table1", "table2", "table_d1t3", "table3"):
+    fractions = fractions_line(meta.get("fractions"))
+    for table in tables(results):
         lines += _table(table, results, spread, lead)
+        if table == "table1":
+            lines += [fractions_line(meta.get("fractions_crossfloor"), "cross-floor"), ""]
+        else:
+            lines += [fractions, ""]
     lines += _sensitivity(results, spread, lead)
+    lines += [fractions, ""]
     lines += ["Median rotation error (degrees) of the cross-run models:", ""]
     lines += _per_model(results["rotation"], lambda v: f"{v:.1f}")
     lines += [

@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import lightning.pytorch as pl
 import torch
@@ -29,7 +29,7 @@ from blindkit.downstream import (
 )
 from blindkit.downstream.metrics import pose_errors
 from blindkit.engine import build_trainer
-from blindkit.experiments.carpark_presets import Preset
+from blindkit.experiments.carpark_presets import RIG_CAMERAS, Preset
 from blindkit.models.vqvae2 import VQVAE2
 from blindkit.sim.carpark.scene import RunSpec
 from blindkit.sim.carpark.writer import CarparkData, write_pretrain, write_preview, write_run
@@ -39,6 +39,7 @@ __all__ = [
     "CAMERAS",
     "RUNS",
     "RUN_SPECS",
+    "DataChange",
     "InMemoryPairs",
     "Preset",
     "car_sensitivity",
@@ -62,7 +63,7 @@ RUN_SPECS: dict[str, RunSpec] = {
     "D2T1": RunSpec(2, 1),
 }
 RUNS = tuple(RUN_SPECS)
-CAMERAS = ("left", "right", "centre")
+CAMERAS = RIG_CAMERAS
 
 
 def log_stage(msg: str, t0: float) -> None:
@@ -87,19 +88,37 @@ def _trainer(p: Preset, **kw: Any) -> pl.Trainer:
 
 
 # --------------------------------------------------------------------------- data
-def make_data(out: Path, p: Preset, seed: int, missing_only: bool = False) -> list[str]:
+class DataChange(Protocol):
+    """What changes the rendered data (``blindkit.sim.carpark.distraction.Distraction``)."""
+
+    def apply(self, data: CarparkData) -> CarparkData:
+        """The rendering options with the change applied."""
+        ...
+
+
+def make_data(
+    out: Path,
+    p: Preset,
+    seed: int,
+    missing_only: bool = False,
+    distraction: DataChange | None = None,
+) -> list[str]:
     """Render the cross-floor and cross-run runs and the pretraining split.
 
     Args:
         out: the experiment's folder (data under ``out/data``).
-        p: the preset.
+        p: the preset (its cameras; no cross-floor data without ``p.crossfloor``).
         seed: the data's seed.
         missing_only: render only the runs (and pretraining split) not yet in ``out``.
+        distraction: a level of distraction applied to every run and the pretraining split
+            (``None``: the simulator's defaults, today's data).
 
     Returns:
         What was rendered (``crossfloor/D1T3``, ``pretrain``, ...).
     """
     base = CarparkData(size=p.size, floors=p.floors, seed=seed)
+    if distraction is not None:
+        base = distraction.apply(base)
     floor_data = replace(base, spacing=p.floor_spacing)
     run_data = replace(base, spacing=p.run_spacing, floor_cues=True)
     roots = {
@@ -107,12 +126,14 @@ def make_data(out: Path, p: Preset, seed: int, missing_only: bool = False) -> li
         "run": out / "data" / "crossrun",
         "pretrain": out / "data",
     }
+    kinds: list[tuple[str, CarparkData, list[str], list[int] | None]] = [
+        ("run", run_data, list(p.camera_list), None)
+    ]
+    if p.crossfloor:
+        kinds.insert(0, ("floor", floor_data, ["centre"], [1, 2]))
     done: list[str] = []
     for spec in RUN_SPECS.values():
-        for kind, data, cams, floors in (
-            ("floor", floor_data, ["centre"], [1, 2]),
-            ("run", run_data, list(CAMERAS), None),
-        ):
+        for kind, data, cams, floors in kinds:
             if missing_only and (roots[kind] / spec.name).is_dir():
                 continue
             write_run(roots[kind], data, spec, cams, only_floors=floors)

@@ -11,7 +11,7 @@ axis, y left, z up; its OpenCV frame (x right, y down, z forward) is what rays a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
@@ -24,6 +24,7 @@ __all__ = [
     "DEFAULT_RIG",
     "CameraBatch",
     "PinholeCamera",
+    "at_height",
     "camera_batch",
     "find_camera",
     "world_poses",
@@ -73,6 +74,24 @@ DEFAULT_RIG: tuple[PinholeCamera, ...] = (
     PinholeCamera("right", 50.0, (0.0, -0.45, 0.0), yaw_deg=-15.0, pitch_deg=2.0),
     PinholeCamera("centre", 100.0, (0.1, 0.0, 0.05), yaw_deg=0.0, pitch_deg=2.0),
 )
+
+
+def at_height(camera: PinholeCamera, height: float, rig_height: float) -> PinholeCamera:
+    """``camera`` mounted ``height`` metres above the road instead of on the rig's own mount.
+
+    Only the offset's up component changes (to ``height - rig_height``, the rig origin being
+    ``rig_height`` over the road); the route, the heading and the other cameras stay, so a
+    lower camera sees the very same drive from lower down.
+
+    Args:
+        camera: a rig camera.
+        height: metres above the road, in ``(0, 2.5]`` (under the 2.7 m clear ceiling).
+        rig_height: the rig origin's height (``TrajectoryConfig.rig_height``).
+    """
+    if not 0.0 < height <= 2.5:
+        raise SimError(f"camera_height must be in (0, 2.5] metres, got {height}")
+    fwd, left, _ = camera.offset
+    return replace(camera, offset=(fwd, left, height - rig_height))
 
 
 def find_camera(name: str, rig: tuple[PinholeCamera, ...] = DEFAULT_RIG) -> PinholeCamera:

@@ -120,7 +120,11 @@ def _draw_car(rng: random.Random, floor: int, row: int, bay: int, uid: int) -> P
 
 
 def draw_parking(
-    layout: CarparkLayout, seed: int, occupancy: float = 0.75, floor_spread: float = 0.08
+    layout: CarparkLayout,
+    seed: int,
+    occupancy: float = 0.75,
+    floor_spread: float = 0.08,
+    wall_bays: bool = False,
 ) -> list[ParkedCar]:
     """The cars of one day: each floor gets an occupancy near ``occupancy``.
 
@@ -129,6 +133,8 @@ def draw_parking(
         seed: the day's seed.
         occupancy: mean fraction of occupied bays.
         floor_spread: standard deviation of the per-floor occupancy.
+        wall_bays: park in :attr:`CarparkLayout.wall_bays` too (drawn after each floor's
+            four rows, so ``False`` draws exactly what it always drew).
     """
     if not 0.0 <= occupancy <= 1.0:
         raise ValueError(f"occupancy must be in [0, 1], got {occupancy}")
@@ -136,47 +142,78 @@ def draw_parking(
     cars: list[ParkedCar] = []
     for k in range(layout.floors):
         occ = min(1.0, max(0.0, rng.gauss(occupancy, floor_spread)))
-        for row in range(len(layout.bay_rows)):
-            for bay in range(layout.bays_per_row):
-                if rng.random() < occ:
-                    cars.append(_draw_car(rng, k, row, bay, rng.getrandbits(48)))
+        for row, bay in layout.bay_slots(wall_bays):
+            if rng.random() < occ:
+                cars.append(_draw_car(rng, k, row, bay, rng.getrandbits(48)))
     return cars
 
 
 def perturb_parking(
-    layout: CarparkLayout, cars: list[ParkedCar], seed: int, churn: float = 0.1
+    layout: CarparkLayout,
+    cars: list[ParkedCar],
+    seed: int,
+    churn: float = 0.1,
+    wall_bays: bool = False,
+    steady: bool = False,
 ) -> list[ParkedCar]:
     """A run's cars: each car leaves with probability ``churn``.
 
     Empty bays fill at the rate that keeps the occupancy steady. Cars that stay keep their
     identity and place (a car that left may be replaced in the same bay by a new one).
+    ``wall_bays`` must be what the day's :func:`draw_parking` used.
+
+    ``steady`` picks the arrival rate. ``False`` (the original) fills a bay with probability
+    ``churn * occ / (1 - occ)``, which counts only the day's empty bays but also refills the
+    ones just left, so the occupancy grows: 0.75 becomes 0.77 at a churn of 0.1, and from 0.9
+    at a churn of 0.2 every bay fills. ``True`` uses ``churn * occ / (1 - occ + churn * occ)``,
+    which keeps the expected occupancy at the day's.
     """
     if not 0.0 <= churn <= 1.0:
         raise ValueError(f"churn must be in [0, 1], got {churn}")
     rng = random.Random(seed)
     by_bay = {(c.floor, c.row, c.bay): c for c in cars}
-    n_bays = layout.floors * len(layout.bay_rows) * layout.bays_per_row
+    slots = layout.bay_slots(wall_bays)
+    n_bays = layout.floors * len(slots)
     occ = len(cars) / max(1, n_bays)
-    arrive = churn * occ / max(1e-6, 1.0 - occ)
+    free = 1.0 - occ + (churn * occ if steady else 0.0)
+    arrive = churn * occ / max(1e-6, free)
     out: list[ParkedCar] = []
     for k in range(layout.floors):
-        for row in range(len(layout.bay_rows)):
-            for bay in range(layout.bays_per_row):
-                car = by_bay.get((k, row, bay))
-                if car is not None:
-                    if rng.random() >= churn:
-                        # A driver who stays may still have been out and back: small shifts.
-                        out.append(replace(car, dx=car.dx + rng.gauss(0.0, 0.01)))
-                        continue
-                    car = None
-                if rng.random() < arrive:
-                    out.append(_draw_car(rng, k, row, bay, rng.getrandbits(48)))
+        for row, bay in slots:
+            car = by_bay.get((k, row, bay))
+            if car is not None:
+                if rng.random() >= churn:
+                    # A driver who stays may still have been out and back: small shifts.
+                    out.append(replace(car, dx=car.dx + rng.gauss(0.0, 0.01)))
+                    continue
+                car = None
+            if rng.random() < arrive:
+                out.append(_draw_car(rng, k, row, bay, rng.getrandbits(48)))
     return out
 
 
-def car_boxes(layout: CarparkLayout, car: ParkedCar, instance: int) -> list[Box]:
-    """The boxes of one parked car (body, cabin glass, roof or cargo box, two axles)."""
-    s = CAR_SHAPES[car.shape]
+def car_boxes(
+    layout: CarparkLayout, car: ParkedCar, instance: int, scale: float = 1.0
+) -> list[Box]:
+    """The boxes of one parked car (body, cabin glass, roof or cargo box, two axles).
+
+    Args:
+        layout: the car park.
+        car: the car.
+        instance: its instance id in the scene.
+        scale: every dimension of the car times ``scale`` (1: the real sizes of
+            :data:`CAR_SHAPES`), still ``gap`` from the back of its bay, centred across it.
+    """
+    k = scale
+    b = CAR_SHAPES[car.shape]
+    s = replace(
+        b,
+        length=b.length * k,
+        width=b.width * k,
+        body_z=(b.body_z[0] * k, b.body_z[1] * k),
+        cabin=(b.cabin[0] * k, b.cabin[1] * k),
+        cabin_top=b.cabin_top * k,
+    )
     y0, y1, side = layout.bay_rows[car.row]
     bx0 = layout.bay_x0 + car.bay * layout.bay_width
     xc = bx0 + layout.bay_width / 2 + car.dx
@@ -210,19 +247,20 @@ def car_boxes(layout: CarparkLayout, car: ParkedCar, instance: int) -> list[Box]
         )
 
     add((0.0, s.length), hw, s.body_z, Material.CAR_BODY, col)
+    # Every constant is a length times k (exact for k = 1: today's cars, bit for bit).
     if s.van:
-        add((0.0, s.cabin[0]), hw, (s.body_z[1], 2.0), Material.CAR_BODY, col)
-        add(s.cabin, hw - 0.06, (s.body_z[1], s.cabin_top), Material.CAR_GLASS, glass)
+        add((0.0, s.cabin[0]), hw, (s.body_z[1], 2.0 * k), Material.CAR_BODY, col)
+        add(s.cabin, hw - 0.06 * k, (s.body_z[1], s.cabin_top), Material.CAR_GLASS, glass)
     else:
-        add(s.cabin, hw - 0.08, (s.body_z[1], s.cabin_top), Material.CAR_GLASS, glass)
+        add(s.cabin, hw - 0.08 * k, (s.body_z[1], s.cabin_top), Material.CAR_GLASS, glass)
         add(
-            (s.cabin[0] + 0.12, s.cabin[1] - 0.12),
-            hw - 0.12,
-            (s.cabin_top, s.cabin_top + 0.05),
+            (s.cabin[0] + 0.12 * k, s.cabin[1] - 0.12 * k),
+            hw - 0.12 * k,
+            (s.cabin_top, s.cabin_top + 0.05 * k),
             Material.CAR_BODY,
             col,
         )
-    r = 0.31
-    for a in (0.85, s.length - 0.9):
-        add((a - r, a + r), hw + 0.015, (0.0, 2 * r), Material.TYRE, tyre)
+    r = 0.31 * k
+    for a in (0.85 * k, s.length - 0.9 * k):
+        add((a - r, a + r), hw + 0.015 * k, (0.0, 2 * r), Material.TYRE, tyre)
     return out

@@ -145,6 +145,29 @@ class CarparkLayout:
         return [(0.0, a0, 1), (a1, mid, -1), (mid, b0, 1), (b1, self.depth, -1)]
 
     @property
+    def wall_bays(self) -> list[tuple[int, int]]:
+        """``(row, bay)`` of the extra bays along the outer walls (``wall_bays`` data sets).
+
+        The two outer rows already run along the south and north walls but stop at the cross
+        aisle and at the core; real car parks use those row ends too. The outer rows are
+        extended to the west wall (bay indices ``-1, -2, ...``) and to the east wall (``16,
+        17, ...``), as many whole bays as fit. Nothing else fits without changing the
+        structure: the west wall borders the driven cross aisle (6 m, no room for a 5 m bay)
+        and the east wall the ramp zone and the stair core. The defaults give 2 + 4 bays per
+        outer row, 12 per floor (64 -> 76).
+        """
+        west = int(self.bay_x0 // self.bay_width)
+        east = int((self.width - self.bay_x1) // self.bay_width)
+        extra = [*range(-west, 0), *range(self.bays_per_row, self.bays_per_row + east)]
+        outer = [i for i, (y0, y1, _) in enumerate(self.bay_rows) if y0 == 0.0 or y1 == self.depth]
+        return [(row, bay) for row in outer for bay in extra]
+
+    def bay_slots(self, wall_bays: bool = False) -> list[tuple[int, int]]:
+        """``(row, bay)`` of one floor's bays: the four rows, then the wall bays if asked."""
+        rows = [(r, b) for r in range(len(self.bay_rows)) for b in range(self.bays_per_row)]
+        return rows + (self.wall_bays if wall_bays else [])
+
+    @property
     def bay_x0(self) -> float:
         """West end of the bay rows (east edge of the cross aisle)."""
         return self.cross_aisle

@@ -203,6 +203,7 @@ def build_scene(
     lighting: Lighting,
     floor_cues: bool = False,
     lamp_seed: int = 0,
+    car_scale: float = 1.0,
 ) -> Scene:
     """Assemble the tensors of a scene from the layout, its parked cars and the lighting.
 
@@ -212,6 +213,7 @@ def build_scene(
         lighting: the day's light.
         floor_cues: paint each floor in its own colour (pillar bands, wall stripes).
         lamp_seed: which lamps are off (with ``lighting.lamps_off``).
+        car_scale: car size multiplier (1: the real sizes of ``CAR_SHAPES``).
     """
     boxes: list[Box] = []
     for k in range(layout.floors):
@@ -228,7 +230,7 @@ def build_scene(
             lamp_floor.append(b.floor)
     uid: dict[int, int] = {}
     for n, car in enumerate(cars, start=1):
-        boxes += car_boxes(layout, car, n)
+        boxes += car_boxes(layout, car, n, car_scale)
         uid[n] = car.uid
     cue = torch.tensor(
         [FLOOR_CUE_COLOURS[k % len(FLOOR_CUE_COLOURS)] for k in range(layout.floors)]
@@ -260,6 +262,9 @@ def run_scene(
     floor_cues: bool = False,
     fog: float = 0.0,
     cars: bool = True,
+    wall_bays: bool = False,
+    car_scale: float = 1.0,
+    steady_occupancy: bool = False,
 ) -> Scene:
     """The scene of a run: the day's cars perturbed by the trial, and the day's lighting.
 
@@ -274,15 +279,26 @@ def run_scene(
         floor_cues: colour-code the floors.
         fog: fog density per metre.
         cars: ``False`` gives the same scene without any car (x_c of a Siamese pair).
+        wall_bays: park in the bays along the outer walls too
+            (:attr:`CarparkLayout.wall_bays`).
+        car_scale: car size multiplier (1: real sizes, about 4.5 x 1.8 x 1.6 m on average).
+        steady_occupancy: a run's arrivals keep the day's occupancy (``perturb_parking``'s
+            ``steady``; ``False``, the original rate, fills a busy car park up).
     """
+    if not 0.0 < car_scale <= 2.0:
+        raise SimError(f"car_scale must be in (0, 2], got {car_scale}")
     spec = RunSpec.parse(run) if isinstance(run, str) else run
     churn = churn if spec.churn is None else spec.churn
     day_seed = derive_seed(seed, "day", spec.day)
     if churn >= 1.0:
-        parked = draw_parking(layout, derive_seed(day_seed, "redraw", spec.trial), occupancy)
+        seed_r = derive_seed(day_seed, "redraw", spec.trial)
+        parked = draw_parking(layout, seed_r, occupancy, wall_bays=wall_bays)
     else:
-        parked = draw_parking(layout, derive_seed(day_seed, "cars"), occupancy)
-        parked = perturb_parking(layout, parked, derive_seed(day_seed, "trial", spec.trial), churn)
+        parked = draw_parking(layout, derive_seed(day_seed, "cars"), occupancy, wall_bays=wall_bays)
+        seed_t = derive_seed(day_seed, "trial", spec.trial)
+        parked = perturb_parking(
+            layout, parked, seed_t, churn, wall_bays=wall_bays, steady=steady_occupancy
+        )
     light = day_lighting(derive_seed(day_seed, "light"), fog)
     return build_scene(
         layout,
@@ -290,4 +306,5 @@ def run_scene(
         light,
         floor_cues=floor_cues,
         lamp_seed=derive_seed(day_seed, "lamps"),
+        car_scale=car_scale,
     )

@@ -33,12 +33,19 @@ from blindkit.data.overlay_set import write_overlay_set
 from blindkit.downstream.pose import matrix_from_ypr
 from blindkit.outputs import staged
 from blindkit.progress import bar as progress_bar
-from blindkit.sim.carpark.camera import DEFAULT_RIG, camera_batch, find_camera, world_poses
+from blindkit.sim.carpark.camera import (
+    DEFAULT_RIG,
+    PinholeCamera,
+    at_height,
+    camera_batch,
+    find_camera,
+    world_poses,
+)
 from blindkit.sim.carpark.cars import derive_seed
 from blindkit.sim.carpark.export import CocoWriter, preview_grid, write_poses_csv, write_rgb
 from blindkit.sim.carpark.layout import CarparkLayout
 from blindkit.sim.carpark.render import CarparkRenderer
-from blindkit.sim.carpark.scene import RunSpec, SimError, run_scene
+from blindkit.sim.carpark.scene import RunSpec, Scene, SimError, run_scene
 from blindkit.sim.carpark.trajectory import TrajectoryConfig, drive
 
 __all__ = ["CarparkData", "write_pretrain", "write_preview", "write_run"]
@@ -62,6 +69,18 @@ class CarparkData:
         map_yaw_deg: rotation of the world (map) frame against the building.
         batch: views rendered per call.
         device: render device.
+        wall_bays: park in the bays along the outer walls too (``CarparkLayout.wall_bays``).
+        car_scale: car size multiplier; 1 is the real sizes of ``CAR_SHAPES`` (4.0-5.0 m
+            long, 1.75-1.95 m wide, 1.5-2.0 m tall; 4.5 x 1.8 x 1.6 m on average).
+        camera_height: every camera this many metres above the road instead of on the
+            vehicle's rig (1.45 m, the centre camera 1.5 m); ``None``: the rig's own.
+        steady_occupancy: a run's arriving cars keep the day's occupancy (``False``: the
+            original rate, which fills every bay of a run from an occupancy of 0.83 at a
+            churn of 0.2, 0.91 at 0.1).
+
+    The cars' settings (``occupancy``, ``churn``, ``wall_bays``, ``car_scale``,
+    ``camera_height``, ``steady_occupancy``) are set together by
+    :mod:`blindkit.sim.carpark.distraction`.
     """
 
     size: int = 128
@@ -75,11 +94,48 @@ class CarparkData:
     map_yaw_deg: float = 45.0
     batch: int = 8
     device: str = "cpu"
+    wall_bays: bool = False
+    car_scale: float = 1.0
+    camera_height: float | None = None
+    steady_occupancy: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.occupancy <= 1.0:
+            raise SimError(f"occupancy must be in [0, 1], got {self.occupancy}")
+        if not 0.0 <= self.churn <= 1.0:
+            raise SimError(f"churn must be in [0, 1], got {self.churn}")
+        if not 0.0 < self.car_scale <= 2.0:
+            raise SimError(f"car_scale must be in (0, 2], got {self.car_scale}")
+        if self.camera_height is not None:
+            at_height(DEFAULT_RIG[0], self.camera_height, 0.0)  # raises naming the key
 
     @property
     def layout(self) -> CarparkLayout:
         """The car park's layout."""
         return CarparkLayout(floors=self.floors)
+
+    def camera(self, camera: PinholeCamera | str) -> PinholeCamera:
+        """A rig camera as this data set mounts it (at ``camera_height`` when set)."""
+        cam = find_camera(camera) if isinstance(camera, str) else camera
+        if self.camera_height is None:
+            return cam
+        return at_height(cam, self.camera_height, TrajectoryConfig().rig_height)
+
+    def scene(self, spec: RunSpec, floor_cues: bool | None = None) -> Scene:
+        """The scene of run ``spec`` with this data set's cars (``floor_cues``: override)."""
+        cues = self.floor_cues if floor_cues is None else floor_cues
+        return run_scene(
+            self.layout,
+            spec,
+            self.seed,
+            self.occupancy,
+            self.churn,
+            cues,
+            self.fog,
+            wall_bays=self.wall_bays,
+            car_scale=self.car_scale,
+            steady_occupancy=self.steady_occupancy,
+        )
 
 
 def _noise_seed(*parts: int | str) -> int:
@@ -99,6 +155,8 @@ def _update_manifest(out: Path, data: CarparkData, key: str, entry: dict[str, An
     doc.setdefault("blindkit_carpark", 1)
     doc.setdefault("runs", {})
     old = doc.get("data")
+    if old is not None:  # a manifest from before a field existed had its default
+        old = {**asdict(CarparkData()), **old}
     if old is not None and old != asdict(data) and key != "pretrain":
         doc.setdefault("notes", []).append(f"{key} written with other options: {asdict(data)}")
     doc["data"] = asdict(data)
@@ -136,8 +194,8 @@ def write_run(
     """
     spec = RunSpec.parse(run) if isinstance(run, str) else run
     lay = data.layout
-    cams_def = [find_camera(c) for c in cameras]
-    scene = run_scene(lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog)
+    cams_def = [data.camera(c) for c in cameras]
+    scene = data.scene(spec)
     traj = drive(
         lay,
         TrajectoryConfig(spacing=data.spacing),
@@ -248,12 +306,10 @@ def write_pretrain(
                 continue
             day = 101 + d
             spec = RunSpec(day, 1)
-            scene = run_scene(
-                data.layout, spec, data.seed, data.occupancy, data.churn, d % 2 == 1, data.fog
-            )
+            scene = data.scene(spec, floor_cues=d % 2 == 1)
             renderer = CarparkRenderer(scene, device=data.device)
             (rot, pos, lvl), cam_ids = _pretrain_views(data, day, count, rng)
-            for ci, cam in enumerate(DEFAULT_RIG):
+            for ci, cam in enumerate(map(data.camera, DEFAULT_RIG)):
                 sel = torch.tensor([i for i, c in enumerate(cam_ids) if c == ci], dtype=torch.long)
                 if len(sel) == 0:
                     continue
@@ -296,12 +352,10 @@ def write_preview(
     """A picture of ``per_run`` frames per run (spread over the floors) and their car masks."""
     lay = data.layout
     rows = []
-    cam = find_camera(camera)
+    cam = data.camera(camera)
     for run in runs:
         spec = RunSpec.parse(run)
-        scene = run_scene(
-            lay, spec, data.seed, data.occupancy, data.churn, data.floor_cues, data.fog
-        )
+        scene = data.scene(spec)
         traj = drive(
             lay,
             TrajectoryConfig(spacing=data.spacing),
