@@ -106,11 +106,10 @@ def test_fast_preset_one_camera_the_cross_run_protocol_and_small_kept() -> None:
     fast, small = PRESETS["fast"], PRESETS["small"]
     assert fast.camera_list == ("centre",) and not fast.crossfloor and fast.reference
     assert small.camera_list == ("left", "right", "centre") and small.crossfloor
-    # The same networks, data sizes and encoders as small; only the pose epochs are halved.
+    # Everything else is small's, so its centre-camera cells are small's (docs/localisation.md);
+    # halving the pose epochs cost PoseNet 1.8 m on D1T1.
     same = {k: v for k, v in asdict(small).items() if k not in ("name", "cameras", "crossfloor")}
-    diff = {k for k, v in same.items() if asdict(fast)[k] != v}
-    assert diff == {"head_epochs_run", "posenet_epochs_run"}
-    assert (fast.head_epochs_run, fast.posenet_epochs_run) == (50, 50)
+    assert {k for k, v in same.items() if asdict(fast)[k] != v} == set()
     smoke = PRESETS["smoke_fast"]
     assert smoke.camera_list == ("centre",) and not smoke.crossfloor and smoke.reference
     with pytest.raises(PresetError, match="preset small: cameras must be distinct names"):

@@ -251,7 +251,7 @@ def write_sweep(
         f"# Car-park distraction sweep, preset `{preset}`",
         "",
         f"Levels: {', '.join(f'`{n}`' for n in docs)}"
-        + (f" (reused from earlier sessions: {', '.join(reused)})" if reused else "")
+        + (f" (reused, finished earlier in this folder: {', '.join(reused)})" if reused else "")
         + f". Plot: `{png.name}`; every figure: `sweep.json`.",
         "Rows: the experiment's models on the frames as rendered, and the reference (the "
         "non-blind encoder + head trained and tested on frames with every car inpainted by "

@@ -36,14 +36,17 @@ small:
   storey_weight: 10.0  # the storey term of the Tables II/III models (0: the paper's heads)
   head: residual       # residual stages + global pooling on the frozen latents (docs/localisation.md)
 
-# One camera for a distraction sweep (issue 26): `small`'s sizes, networks and encoders (900
-# steps), on the wide centre camera only, Tables II / II-b / III and the car sensitivity (the
-# changed-car runs D1T3 and D2T1 the sweep is about; Table I, cross-floor, is dropped: its
-# own data and three more models), the reference row, and 50 pose epochs instead of 100.
-# Sized from small's measured stage times (docs/localisation.md): on the AVX2 box in fp32,
-# data ~80 s, encoders 268 + 275 s, a head 8.2 ms and a PoseNet 5.1 ms per frame and epoch,
-# so 785 frames x 50 epochs x (3 heads + PoseNet) ~ 1,160 s: ~30 min from nothing (one
-# seed; each further seed ~28 min). On the AVX512-BF16 box in bf16: ~12 min (~11 per seed).
+# One camera for a distraction sweep (issue 26): `small` on the wide centre camera only, its
+# Tables II / II-b / III and the car sensitivity (the changed-car runs D1T3 and D2T1 the sweep
+# is about; Table I, cross-floor, is dropped: its own data and three more models), with the
+# reference row: small's protocol, so with the same code its centre-camera cells are small's
+# (PoseNet, which reads no encoder, gives D1T1 / D1T3 / D2T1 2.19 / 2.52 / 4.99 m at seed 0 in
+# both; the 2026-12-20 small run predates session 11's quantiser change, so its heads differ).
+# Measured 2026-12-24 on the AVX512-BF16 box in bf16 (load 2), one seed from nothing ~675 s
+# (data 31 s, encoders 133 s in the sweep, four pose models 510 s in its rerun at 100 epochs);
+# on the AVX2 box in fp32, estimated by
+# small's 109 / 39.8 ratio: ~31 min. Halving the pose epochs (50) halves the pose stage and
+# cost PoseNet 1.8 m on D1T1 (docs/localisation.md).
 fast:
   size: 64
   floor_spacing: 0.5
@@ -59,11 +62,11 @@ fast:
   head_channels: 64
   head_hidden: 256
   head_epochs_floor: 100
-  head_epochs_run: 50
+  head_epochs_run: 100
   posenet_widths: [16, 32, 64, 128]
   posenet_hidden: 256
   posenet_epochs_floor: 100
-  posenet_epochs_run: 50
+  posenet_epochs_run: 100
   pose_batch: 32
   pose_lr: 3.0e-4
   precision: auto
