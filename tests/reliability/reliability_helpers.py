@@ -175,6 +175,15 @@ def write_coco(root: Path, n: int = 12) -> Path:
     return root
 
 
+def overlay_set_argv(coco: Path, out: str | bytes | os.PathLike[str]) -> list:
+    """``data overlay-set`` of two 32 px samples from the COCO folder ``coco`` into ``out``."""
+    return [
+        *("data", "overlay-set", "--annotations", coco / "ann.json", "--images", coco / "images"),
+        *("--classes", "car", "--n", "2", "--size", "32", "--held-out-fraction", "0.5"),
+        *("--min-area", "16", "--out", out, "--no-progress"),
+    ]
+
+
 def coco_recipe(root: Path, path: Path, size: int = 32, extra: str = "") -> Path:
     """A recipe whose data is the COCO folder ``root`` (car blind, held-out half)."""
     path.write_text(

@@ -30,7 +30,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from reliability_helpers import TINY_RECIPE, Untouched, one_line_error, run, smooth, write_coco
+from reliability_helpers import (
+    TINY_RECIPE,
+    Untouched,
+    one_line_error,
+    overlay_set_argv,
+    run,
+    smooth,
+    write_coco,
+)
 
 import blindkit.files
 from blindkit.files import shown
@@ -147,10 +155,7 @@ def _overlay_set(where: Path, work: Path, ckpt: Path, overlay_set: Path) -> tupl
     out = where / "set"
     out.mkdir()
     (out / "manifest.json").write_text("{}")
-    argv = ["data", "overlay-set", "--annotations", coco / "ann.json", "--images"]
-    argv += [coco / "images", "--classes", "car", "--n", "2", "--size", "32", "--min-area"]
-    argv += ["16", "--held-out-fraction", "0.5", "--out", out, "--no-progress", "--overwrite"]
-    return argv, out, out / "manifest.json"
+    return [*overlay_set_argv(coco, out), "--overwrite"], out, out / "manifest.json"
 
 
 def _preview(where: Path, work: Path, ckpt: Path, overlay_set: Path) -> tuple[list, Path, Path]:

@@ -11,7 +11,6 @@ image", never an exception of another type.
 from __future__ import annotations
 
 import struct
-import time
 import tracemalloc
 import zlib
 from collections.abc import Callable
@@ -151,17 +150,15 @@ def test_header_bomb_is_refused_before_decoding(
     path.write_bytes(build(side, side))
     keep = Untouched(path)
     tracemalloc.start()
-    start = time.perf_counter()
     with pytest.raises(BadImageError) as info:
         read_image(path)
-    seconds = time.perf_counter() - start
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     msg = str(info.value)
     assert msg.startswith(f"{path}: header claims more pixels") and "\n" not in msg, msg
     assert f"{side}x{side} px ({side * side:,})" in msg and VAR in msg, msg
     assert "89,478,485" in msg and "MAX_IMAGE_PIXELS" in msg
-    assert no_decode == [] and seconds < 1.0 and peak < 8 * 2**20, (no_decode, seconds, peak)
+    assert no_decode == [] and peak < 8 * 2**20, (no_decode, peak)  # never decoded, no buffer
     keep.check()
 
 

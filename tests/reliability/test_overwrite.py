@@ -19,6 +19,7 @@ from reliability_helpers import (
     TINY_RECIPE,
     Untouched,
     one_line_error,
+    overlay_set_argv,
     run,
     smooth,
     write_coco,
@@ -65,9 +66,7 @@ def _overlay_set(folder: str) -> Case:
             earlier.write_text("{}")
         else:
             _png(earlier / "000000.png")
-        argv = ["data", "overlay-set", "--annotations", coco / "ann.json", "--images"]
-        argv += [coco / "images", "--classes", "car", "--n", "2", "--size", "32", "--out", out]
-        return argv, earlier, coco
+        return overlay_set_argv(coco, out), earlier, coco
 
     return case
 

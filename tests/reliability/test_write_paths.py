@@ -25,6 +25,7 @@ from reliability_helpers import (
     TINY_RECIPE,
     Untouched,
     one_line_error,
+    overlay_set_argv,
     run,
     run_process,
     smooth,
@@ -194,25 +195,7 @@ def test_overlay_set_non_utf8_out(tmp_path: Path) -> None:
     out = _b(tmp_path) + b"/set" + NON_UTF8
     keep = Untouched(coco)
     res = run_process(
-        "data",
-        "overlay-set",
-        "--annotations",
-        coco / "ann.json",
-        "--images",
-        coco / "images",
-        "--classes",
-        "car",
-        "--n",
-        "2",
-        "--size",
-        "32",
-        "--held-out-fraction",
-        "0.5",
-        "--min-area",
-        "16",
-        "--out",
-        out,
-        "--no-progress",
+        *overlay_set_argv(coco, out),
         cwd=tmp_path,
     )
     assert res.code == 0, res.err[-2000:]
@@ -382,25 +365,7 @@ def test_overlay_set_cleans_its_stale_staging(tmp_path: Path) -> None:
     other = _stale(tmp_path, "set2", "writing", pid)
     keep = Untouched(other, coco)
     res = run(
-        "data",
-        "overlay-set",
-        "--annotations",
-        coco / "ann.json",
-        "--images",
-        coco / "images",
-        "--classes",
-        "car",
-        "--n",
-        "2",
-        "--size",
-        "32",
-        "--held-out-fraction",
-        "0.5",
-        "--min-area",
-        "16",
-        "--out",
-        "set",
-        "--no-progress",
+        *overlay_set_argv(coco, "set"),
     )
     assert res.code == 0, res.err[-2000:]
     _note(res.err, gone)

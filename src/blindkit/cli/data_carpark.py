@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 
+from blindkit.cli.messages import report_write
 from blindkit.cli.options import (
     OneLineParser,
     device,
@@ -23,8 +24,7 @@ from blindkit.cli.options import (
     not_writable,
     seed_type,
 )
-from blindkit.errors import BlindkitError
-from blindkit.files import os_reason, shown, shown_text
+from blindkit.files import shown, shown_text
 from blindkit.outputs import clean_stale
 from blindkit.sim.carpark import writer
 from blindkit.sim.carpark.camera import find_camera
@@ -207,12 +207,6 @@ def main(argv: Sequence[str]) -> int:
         print(f"blindkit data carpark: error: {shown_text(str(exc))}", file=sys.stderr)
         return 2
     except OSError as exc:  # FileError names the file; a bare one is named here
-        if isinstance(exc, BlindkitError):
-            line = shown_text(str(exc))
-        else:
-            where = shown(exc.filename) if exc.filename else shown(args.out)
-            line = f"cannot write {where}: {os_reason(exc)}"
-        print(f"blindkit data carpark: error: {line}", file=sys.stderr)
-        return 2
+        return report_write("blindkit data carpark", exc, args.out)
     print(f"wrote {shown(args.out)}")
     return 0

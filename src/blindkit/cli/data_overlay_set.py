@@ -17,10 +17,10 @@ pasted object, so per-class figures are well defined. Classes alternate over the
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from typing import Any
 
+from blindkit.cli.messages import report, report_write
 from blindkit.cli.options import seed_type
 from blindkit.data.class_sets import ClassSet
 from blindkit.data.coco import CocoInstances
@@ -30,7 +30,7 @@ from blindkit.data.overlay_set import check_overlay_set_out
 from blindkit.data.overlay_set_make import make_overlay_set
 from blindkit.data.source import HeldOutSplit
 from blindkit.errors import BlindkitError
-from blindkit.files import os_reason, shown, shown_text
+from blindkit.files import shown
 from blindkit.outputs import clean_stale
 from blindkit.recipe import RecipeError
 
@@ -115,15 +115,8 @@ def main(argv: Sequence[str]) -> int:
             dm, args.out, args.n, args.seed, args.overwrite, progress=not args.no_progress
         )
     except (DataError, RecipeError, ValueError, BlindkitError) as exc:
-        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        print(f"blindkit data overlay-set: error: {shown_text(line)}", file=sys.stderr)
-        return 2
+        return report("blindkit data overlay-set", exc)
     except OSError as exc:  # an OS refusal no layer below named: the file and the reason
-        where = shown(exc.filename) if exc.filename else shown(args.out)
-        print(
-            f"blindkit data overlay-set: error: cannot write {where}: {os_reason(exc)}",
-            file=sys.stderr,
-        )
-        return 2
+        return report_write("blindkit data overlay-set", exc, args.out)
     print(f"wrote {args.n} samples ({dm.class_set.name}) to {shown(root)}")
     return 0

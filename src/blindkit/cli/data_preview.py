@@ -11,13 +11,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from blindkit.cli.messages import report, report_write
 from blindkit.cli.options import OneLineParser, add_overwrite, int_in_range, output_file, seed_type
 from blindkit.data.datamodule import BlindDataModule
 from blindkit.data.errors import DataError
 from blindkit.data.preview import preview_grid
 from blindkit.data.recipe_data import datamodule_from_recipes
 from blindkit.errors import BlindkitError
-from blindkit.files import check_new, os_reason, shown, shown_text
+from blindkit.files import check_new, shown
 from blindkit.images import write_png
 from blindkit.outputs import clean_stale
 from blindkit.recipe import RecipeError
@@ -53,15 +54,9 @@ def main(argv: Sequence[str]) -> int:
         grid = preview_grid(dm, args.n, args.seed, train=args.split == "train")
         path = write_png(Path(args.out), grid, overwrite=args.overwrite)
     except (DataError, RecipeError, ValueError, BlindkitError) as exc:
-        line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        print(f"blindkit data preview: error: {shown_text(line)}", file=sys.stderr)
-        return 2
+        return report("blindkit data preview", exc)
     except OSError as exc:  # an OS refusal no layer below named: the file and the reason
-        where = shown(exc.filename) if exc.filename else shown(args.out)
-        print(
-            f"blindkit data preview: error: cannot write {where}: {os_reason(exc)}", file=sys.stderr
-        )
-        return 2
+        return report_write("blindkit data preview", exc, args.out)
     print(dm.describe())
     nat = ", natural" if dm.train_naturals is not None else ""
     print(f"wrote {shown(path)} (rows: x_c, x_c', M{nat})")

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import errno
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
 from blindkit.cli.messages import report
 from blindkit.cli.options import add_overwrite, command_parser, int_in_range
-from blindkit.files import os_reason, shown
+from blindkit.files import not_writable, shown
 
 __all__ = ["build_parser", "main"]
 
@@ -71,19 +70,9 @@ def _out_problem(out: Path, ckpt: Path, overwrite: bool = False) -> str | None:
         if not parent.is_dir():
             return f"--out {name}: cannot write: not a directory ({shown(parent)} is a file)"
         if not os.access(parent, os.W_OK | os.X_OK):
-            return f"--out {name}: cannot write: {_unwritable(parent)} ({shown(parent)})"
+            return f"--out {name}: cannot write: {not_writable(parent)} ({shown(parent)})"
         return None
     return None
-
-
-def _unwritable(folder: Path) -> str:
-    """The OS's reason why ``folder`` takes no new file."""
-    try:
-        if os.statvfs(folder).f_flag & os.ST_RDONLY:
-            return os.strerror(errno.EROFS).lower()
-    except OSError as exc:
-        return os_reason(exc)
-    return os.strerror(errno.EACCES).lower()
 
 
 def main(argv: Sequence[str]) -> int:

@@ -19,7 +19,8 @@ from blindkit.error_lines import (
     short_line,
     split_key,
 )
-from blindkit.files import shown_text
+from blindkit.errors import BlindkitError
+from blindkit.files import os_reason, shown, shown_text
 
 __all__ = [
     "VERBOSE",
@@ -29,6 +30,7 @@ __all__ = [
     "parser_line",
     "print_details",
     "report",
+    "report_write",
     "root_cause",
     "split_key",
 ]
@@ -66,3 +68,17 @@ def report(prog: str, exc: BaseException | str, cause: BaseException | None = No
     line = text[0] if text else type(exc).__name__
     print(f"{prog}: error: {shown_text(short_line(line))}", file=sys.stderr)
     return 2
+
+
+def report_write(prog: str, exc: OSError, target: object) -> int:
+    """Report a failed write: blindkit's own line, or ``cannot write FILE: REASON``; returns 2.
+
+    Args:
+        prog: the command, e.g. ``blindkit remove``.
+        exc: the error; a :class:`~blindkit.files.FileError` already names its file.
+        target: what the command was writing (named when ``exc`` names no file).
+    """
+    if isinstance(exc, BlindkitError):
+        return report(prog, exc)
+    where = exc.filename if exc.filename else target
+    return report(prog, f"cannot write {shown(where)}: {os_reason(exc)}", exc)  # type: ignore[arg-type]

@@ -7,6 +7,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from blindkit.cli.messages import report_write
 from blindkit.cli.options import (
     add_no_progress,
     add_overwrite,
@@ -112,7 +113,7 @@ def main(argv: Sequence[str]) -> int:
     from blindkit.errors import BlindkitError
     from blindkit.evaluation.removal import plan_outputs
     from blindkit.evaluation.removal_batch import remove_objects
-    from blindkit.files import os_reason, shown, shown_text
+    from blindkit.files import shown, shown_text
     from blindkit.outputs import clean_stale
 
     previous = signal.signal(signal.SIGTERM, _interrupt)  # `kill`: clean up as on Ctrl-C
@@ -154,9 +155,7 @@ def main(argv: Sequence[str]) -> int:
         print(f"blindkit remove: error: {shown_text(str(exc))}", file=sys.stderr)
         return 2
     except OSError as exc:  # an OS refusal no layer below named: the file and the reason
-        where = shown(exc.filename) if exc.filename else shown(args.out)
-        print(f"blindkit remove: error: cannot write {where}: {os_reason(exc)}", file=sys.stderr)
-        return 2
+        return report_write("blindkit remove", exc, args.out)
     except KeyboardInterrupt:
         return _interrupted(args.out, 143 if _TERMINATED else 130)
     except RuntimeError:  # torch's "DataLoader worker killed" raised from its SIGCHLD handler

@@ -179,15 +179,6 @@ class OutputWriteError(RemovalError):
         super().__init__(f"cannot write {shown(self.path)}: {reason}")
 
 
-def _read_only(folder: Path) -> bool:
-    import os
-
-    try:
-        return bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
-    except OSError:
-        return False
-
-
 def write_image(path: str | Path, image: Tensor) -> Path:
     """Write a ``(3, H, W)`` float image in ``[0, 1]`` as an 8-bit PNG.
 
@@ -256,7 +247,7 @@ def check_out_dir(out_dir: str | Path) -> None:
                     else f"is under the file {shown(parent)}"
                 )
                 raise RemovalError(f"--out {shown(out_dir)} {what}")
-            if not os.access(parent, os.W_OK | os.X_OK) or _read_only(parent):
+            if not os.access(parent, os.W_OK | os.X_OK):
                 raise RemovalError(
                     f"--out {shown(out_dir)}: the folder {shown(parent)} is not writable: "
                     f"{not_writable(parent)}"
